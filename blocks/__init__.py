@@ -1,0 +1,1 @@
+"""Blocks of the closed loop as python-control nonlinear I/O systems."""

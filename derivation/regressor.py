@@ -1,0 +1,34 @@
+"""Linear parametrization for the adaptive law (35): tau = known + Y a, extracted
+automatically from any expression that is affine in the unknown parameters."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import sympy as sp
+
+
+class NotLinearError(ValueError):
+    """The expression is not affine in the requested unknown parameters."""
+
+
+def linear_parametrization(
+    tau: sp.Matrix, unknowns: Sequence[sp.Symbol]
+) -> tuple[sp.Matrix, sp.Matrix]:
+    """Split tau into (known, Y) with tau == known + Y a, exactly.
+
+    Raises
+    ------
+    NotLinearError
+        if tau is not affine in the unknowns (checked symbolically).
+    """
+    unknowns = list(unknowns)
+    Y = tau.jacobian(sp.Matrix(unknowns)).applyfunc(sp.expand)
+    for ai in unknowns:
+        if any(sp.expand(entry.diff(ai)) != 0 for entry in Y):
+            raise NotLinearError(f"the model is not linear in the unknown parameter {ai}")
+    known = tau.xreplace({ai: 0 for ai in unknowns}).applyfunc(sp.expand)
+    residual = (tau - known - Y * sp.Matrix(unknowns)).applyfunc(sp.expand)
+    if any(entry != 0 for entry in residual):  # pragma: no cover - guaranteed by the above
+        raise NotLinearError("tau != known + Y a")
+    return known, Y

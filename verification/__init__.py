@@ -1,0 +1,1 @@
+"""Checks of the model's identities, of the paper's printed equations and of its theorems."""
