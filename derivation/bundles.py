@@ -25,6 +25,8 @@ def bundles(model: SymbolicModel) -> dict:
     names = [s.name for s in M.q]
     q2r = sp.Matrix([M.q[names.index(c)] for c in M.inputs.constrained])
     dphi_dq2r = phi.jacobian(q2r)
+    # the allocation (24): u = u_p - B1^-1 J_w^T u_f (B1 is kinematic and small)
+    B1inv_JwT = M.B1.LUsolve(M.Jw.T).applyfunc(sp.simplify)
     power = M.dq.T * (M.Q * M.ddq + M.C * M.dq + M.D)
     energy_rate = sum(M.kinetic.diff(v) * acc for v, acc in zip(M.dq, M.ddq, strict=True)) + sum(
         (M.kinetic + M.potential).diff(c) * v for c, v in zip(M.q, M.dq, strict=True)
@@ -38,6 +40,7 @@ def bundles(model: SymbolicModel) -> dict:
         "platform": ([qa, pa], [("A", M.A), ("G", M.G), ("R", M.R), ("dh", M.dh)]),
         "kinematics": ([qa, pa], [("w", M.w), ("T", M.T), ("W", M.W),
                                   ("tip", robot.tip_position())]),
+        "drawing": ([qa, pa], list(robot.drawing_points().items())),
         "plant": ([qa, dwa, pa], [
             ("T", M.T), ("M1", M.M1), ("n1", M.C1 * M.dw + M.D1), ("B1", M.B1),
             ("phi", phi), ("Jw", M.Jw), ("Jwdot_dw", M.Jw_dot_dw),
@@ -46,8 +49,11 @@ def bundles(model: SymbolicModel) -> dict:
                                        ("B1", M.B1), ("Jw", M.Jw), ("J", M.J)]),
         "reduced": ([qa, dwa, pa], [("ML", M.ML), ("CL", M.CL), ("DL", M.DL), ("L", M.L)]),
         "position": ([qa, dwa, zda, zdda, pa], [
-            ("known", M.known), ("Y", M.Y), ("LtB1", M.L.T * M.B1)]),
-        "force": ([qa, pa], [("M1", M.M1), ("Jw", M.Jw), ("B1", M.B1)]),
+            ("known", M.known), ("Y", M.Y, "matrix"), ("LtB1", M.L.T * M.B1)]),
+        "force": ([qa, pa], [("M1", M.M1), ("Jw", M.Jw), ("B1inv_JwT", B1inv_JwT, "matrix"),
+                             ("w", M.w)]),
+        "allocation": ([qa, pa], [("B1inv_JwT", B1inv_JwT, "matrix")]),
+        "zeta": ([qa, pa], [("w", M.w)]),
         "tangent": ([qa, dwa, pa], [("phi", phi), ("dphi", dphi_dq2r, "matrix"), ("L", M.L),
                                     ("Ldot", M.Ldot)]),
     }

@@ -31,7 +31,10 @@ class SymbolicModel:
     :mod:`derivation.reduction` for the equations.
     """
 
-    def __init__(self, inputs: ModelInputs | None = None, spec: robot.RobotSpec | None = None):
+    def __init__(self, inputs: ModelInputs | None = None, spec: robot.RobotSpec | None = None,
+                 compact: bool = False):
+        #: keep product forms (for code generation) instead of expanded sums
+        self.compact = compact
         self.inputs = inputs or ModelInputs()
         self.spec = spec or robot.paper_robot(self.inputs.auxiliary)
         self.q, self.dq, self.ddq = robot.q, robot.dq, robot.ddq
@@ -157,7 +160,8 @@ class SymbolicModel:
 
     @cached_property
     def _linearized(self):
-        return reduction.linearized(self.Q, self.C, self.D, self.B, self.T, self.q, self.dq, dw)
+        return reduction.linearized(self.Q, self.C, self.D, self.B, self.T, self.q, self.dq, dw,
+                                    expand=not self.compact)
 
     @property
     def M1(self) -> sp.Matrix:
@@ -199,7 +203,8 @@ class SymbolicModel:
     def Jw_dot_dw(self) -> sp.Matrix:
         """J_xi_dot w_dot, the velocity term of (22)."""
         Jdot = lagrange.time_derivative(self.Jw, self.q, self.T * dw)
-        return (Jdot * dw).applyfunc(sp.expand)
+        out = Jdot * dw
+        return out if self.compact else out.applyfunc(sp.expand)
 
     @cached_property
     def L(self) -> sp.Matrix:
@@ -209,11 +214,13 @@ class SymbolicModel:
     @cached_property
     def Ldot(self) -> sp.Matrix:
         """d/dt L along q_dot = T w_dot."""
-        return lagrange.time_derivative(self.L, self.q, self.T * dw).applyfunc(sp.expand)
+        out = lagrange.time_derivative(self.L, self.q, self.T * dw)
+        return out if self.compact else out.applyfunc(sp.expand)
 
     @cached_property
     def _reduced(self):
-        return reduction.reduced(self.M1, self.C1, self.D1, self.L, self.Ldot)
+        return reduction.reduced(self.M1, self.C1, self.D1, self.L, self.Ldot,
+                                 expand=not self.compact)
 
     @property
     def ML(self) -> sp.Matrix:
@@ -234,11 +241,13 @@ class SymbolicModel:
     @cached_property
     def tau_reduced(self) -> sp.Matrix:
         """M_L zeta_r_dd + C_L zeta_r_d + D_L, the model part of (25)."""
-        return (self.ML * zr_dd + self.CL * zr_d + self.DL).applyfunc(sp.expand)
+        tau = self.ML * zr_dd + self.CL * zr_d + self.DL
+        return tau if self.compact else tau.applyfunc(sp.expand)
 
     @cached_property
     def _regressor(self):
-        return regressor.linear_parametrization(self.tau_reduced, self.unknowns)
+        return regressor.linear_parametrization(self.tau_reduced, self.unknowns,
+                                                expand=not self.compact)
 
     @property
     def known(self) -> sp.Matrix:

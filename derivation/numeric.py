@@ -28,7 +28,7 @@ def generated_module(inputs: ModelInputs | None = None) -> ModuleType:
         from .bundles import bundles
         from .model import SymbolicModel
 
-        model = SymbolicModel(inputs)
+        model = SymbolicModel(inputs, compact=True)
         source = codegen.generate_source(bundles(model), header=repr(inputs.as_dict()))
         codegen.write_atomically(path, source)
     module = codegen.load_module(path)

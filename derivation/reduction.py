@@ -25,8 +25,16 @@ def velocity_map(G: sp.Matrix, R: sp.Matrix, p: int) -> sp.Matrix:
     return T
 
 
-def linearized(Q, C, D, B, T, q, dq, dw):
-    """M1, C1, D1, B1 of (14) with all G_dot, R_dot terms (through T_dot)."""
+def _maybe_expand(m: sp.Matrix, expand: bool) -> sp.Matrix:
+    return m.applyfunc(sp.expand) if expand else m
+
+
+def linearized(Q, C, D, B, T, q, dq, dw, expand: bool = True):
+    """M1, C1, D1, B1 of (14) with all G_dot, R_dot terms (through T_dot).
+
+    ``expand=False`` keeps the product forms (T^T Q T, ...), which generate
+    several times faster numeric code; the expanded forms suit symbolic checks.
+    """
     qdot = T * dw
     subs = dict(zip(dq, qdot, strict=True))
     Cw = C.xreplace(subs)
@@ -36,10 +44,10 @@ def linearized(Q, C, D, B, T, q, dq, dw):
     Bfull = sp.zeros(n + p, mu + p)
     Bfull[:n, :mu] = B
     Bfull[n:, mu:] = sp.eye(p)
-    M1 = (T.T * Q * T).applyfunc(sp.expand)
-    C1 = (T.T * (Cw * T + Q * Tdot)).applyfunc(sp.expand)
-    D1 = (T.T * D).applyfunc(sp.expand)
-    B1 = (T.T * Bfull).applyfunc(sp.expand)
+    M1 = _maybe_expand(T.T * Q * T, expand)
+    C1 = _maybe_expand(T.T * (Cw * T + Q * Tdot), expand)
+    D1 = _maybe_expand(T.T * D, expand)
+    B1 = _maybe_expand(T.T * Bfull, expand)
     return M1, C1, D1, B1, Tdot
 
 
@@ -62,9 +70,9 @@ def tangent_basis(Jw: sp.Matrix, free: Sequence[int], constrained: Sequence[int]
     return L
 
 
-def reduced(M1, C1, D1, L, Ldot):
+def reduced(M1, C1, D1, L, Ldot, expand: bool = True):
     """M_L, C_L, D_L of (21)."""
-    ML = (L.T * M1 * L).applyfunc(sp.expand)
-    CL = (L.T * (M1 * Ldot + C1 * L)).applyfunc(sp.expand)
-    DL = (L.T * D1).applyfunc(sp.expand)
+    ML = _maybe_expand(L.T * M1 * L, expand)
+    CL = _maybe_expand(L.T * (M1 * Ldot + C1 * L), expand)
+    DL = _maybe_expand(L.T * D1, expand)
     return ML, CL, DL

@@ -13,9 +13,12 @@ class NotLinearError(ValueError):
 
 
 def linear_parametrization(
-    tau: sp.Matrix, unknowns: Sequence[sp.Symbol]
+    tau: sp.Matrix, unknowns: Sequence[sp.Symbol], expand: bool = True
 ) -> tuple[sp.Matrix, sp.Matrix]:
     """Split tau into (known, Y) with tau == known + Y a, exactly.
+
+    ``expand=False`` returns the unexpanded forms (for code generation); the
+    exactness check expands either way.
 
     Raises
     ------
@@ -23,11 +26,13 @@ def linear_parametrization(
         if tau is not affine in the unknowns (checked symbolically).
     """
     unknowns = list(unknowns)
-    Y = tau.jacobian(sp.Matrix(unknowns)).applyfunc(sp.expand)
+    Y = tau.jacobian(sp.Matrix(unknowns))
     for ai in unknowns:
         if any(sp.expand(entry.diff(ai)) != 0 for entry in Y):
             raise NotLinearError(f"the model is not linear in the unknown parameter {ai}")
-    known = tau.xreplace({ai: 0 for ai in unknowns}).applyfunc(sp.expand)
+    known = tau.xreplace({ai: 0 for ai in unknowns})
+    if expand:
+        Y, known = Y.applyfunc(sp.expand), known.applyfunc(sp.expand)
     residual = (tau - known - Y * sp.Matrix(unknowns)).applyfunc(sp.expand)
     if any(entry != 0 for entry in residual):  # pragma: no cover - guaranteed by the above
         raise NotLinearError("tau != known + Y a")

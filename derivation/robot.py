@@ -105,6 +105,21 @@ def tip_position() -> sp.Matrix:
     return p0 + sp.Matrix([0, 0, l1]) + l2 * u
 
 
+def drawing_points() -> dict[str, sp.Matrix]:
+    """Named points of the robot for pictures (world frame): platform centre,
+    arm base p0, hinge, tip, wheel centres (wheels of radius r at lateral +-l)."""
+    p0 = sp.Matrix([x + d * sp.cos(theta), y + d * sp.sin(theta), 0])
+    lateral = sp.Matrix([-sp.sin(theta), sp.cos(theta), 0])
+    return {
+        "centre": sp.Matrix([x, y, 0]),
+        "base": p0,
+        "hinge": p0 + sp.Matrix([0, 0, l1]),
+        "tip": tip_position(),
+        "wheel_left": sp.Matrix([x, y, r]) + l * lateral,
+        "wheel_right": sp.Matrix([x, y, r]) - l * lateral,
+    }
+
+
 def paper_robot(auxiliary: str = "paper") -> RobotSpec:
     """The mobile manipulator of Fig. 1 as read in ``CONVENTIONS.md``.
 

@@ -1,0 +1,114 @@
+"""The closed loop as a ``control.interconnect`` diagram, wired by signal names.
+
+    reference --zeta_d..--> position --u_p--> allocation --u--> plant --q, dw--> ...
+        \\--w_d, lambda_d--> force ------u_f--/        \\--> contact --lambda_h--> (sensor)
+    adaptation --a_hat--> position, force;  position --Ys--> adaptation
+
+The nonadaptive and adaptive loops are made of the same blocks; the adaptive
+loop adds the adaptation law and feeds a_hat to both controllers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import control as ct
+import numpy as np
+
+from derivation import ModelInputs, NumericModel, numeric_model
+
+from .adaptation import adaptation_law
+from .allocation import allocation
+from .force import force_controller
+from .plant import contact_force, plant
+from .position import position_controller
+from .reference import reference
+from .scenario import Scenario
+from .sensor import force_sensor
+from .signals import as_matrix, vec
+
+CASES = ("nonadaptive", "adaptive")
+
+
+@dataclass
+class Diagram:
+    """An assembled closed loop, ready to simulate.
+
+    Attributes
+    ----------
+    system : the ``control.InterconnectedSystem``.
+    x0 : initial state of the interconnected system.
+    model : the true (plant) numeric model; ``controller_model`` is the one the
+        controllers use (the same numbers; in the adaptive case its unknown
+        parameters are replaced by a_hat inside the blocks).
+    """
+
+    system: ct.InterconnectedSystem
+    x0: np.ndarray
+    model: NumericModel
+    case: str
+    scenario: Scenario
+    a_true: np.ndarray
+    outlist: list[str] = field(default_factory=list)
+
+
+def model_for(scenario: Scenario) -> NumericModel:
+    """The numeric model a scenario describes."""
+    inputs = ModelInputs(constraint=tuple(scenario.constraint),
+                         constrained=tuple(scenario.constrained),
+                         unknowns=tuple(scenario.unknowns))
+    return numeric_model(scenario.params, inputs)
+
+
+def build_diagram(scenario: Scenario, case: str = "nonadaptive",
+                  force_loop: str | None = None) -> Diagram:
+    """Assemble the closed loop of the scenario for one case."""
+    if case not in CASES:
+        raise ValueError(f"case must be one of {CASES}, not {case!r}")
+    adaptive = case == "adaptive"
+    loop = force_loop or scenario.force_loop
+    model = model_for(scenario)
+    k = len(model.inputs.constraint)
+    a_true = model.theta_vector()
+    na = len(a_true)
+    g = scenario.gains
+    blocks = [
+        plant(model, alpha=scenario.alpha, beta=scenario.beta),
+        reference(model, scenario.reference, g.lambda_d),
+        position_controller(model, as_matrix(g.Kp, 3), as_matrix(g.Kd, 3),
+                            as_matrix(g.Lambda, 3), adaptive=adaptive),
+        force_controller(model, as_matrix(g.Kf, k), as_matrix(g.K0, 4), as_matrix(g.K1, 4),
+                         loop=loop, adaptive=adaptive),
+        allocation(model),
+        contact_force(k),
+    ]
+    if loop == "sensor":
+        blocks.append(force_sensor(k, scenario.sensor_tau))
+    if adaptive:
+        proj = None
+        if scenario.projection is not None:
+            lo, hi = scenario.projection
+            proj = (lo * a_true, hi * a_true)
+        blocks.append(adaptation_law(na, as_matrix(g.Gamma, na), proj))
+    outlist = (vec("q", 7) + vec("dw", 4) + vec("e", 3) + vec("lambda_h", k) + vec("u", 4)
+               + vec("u_f", k) + (vec("a_hat", na) if adaptive else []))
+    system = ct.interconnect(blocks, inplist=[], outlist=outlist,
+                             name=f"posforce_{case}", check_unused=False)
+    # initial state: the plant's, then the adaptation's and sensor's
+    if scenario.q0 is None:
+        q0 = model.initial_state()
+    elif scenario.on_constraint:
+        q0 = model.solve_constrained(scenario.q0)
+    else:
+        q0 = np.asarray(scenario.q0, dtype=float)
+    dw0 = model.w_dot(q0, scenario.dq0)
+    x0 = np.zeros(system.nstates)
+    for sys, off in zip(system.syslist, system.state_offset, strict=True):
+        if sys.name == "plant":
+            x0[off:off + 11] = np.concatenate((q0, dw0))
+        elif sys.name == "adaptation":
+            x0[off:off + na] = scenario.a_hat0_ratio * a_true
+        elif sys.name == "sensor":
+            x0[off:off + k] = np.atleast_1d(g.lambda_d)
+    return Diagram(system=system, x0=x0, model=model, case=case, scenario=scenario,
+                   a_true=a_true, outlist=outlist)

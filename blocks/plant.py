@@ -1,0 +1,107 @@
+"""The plant: the mobile manipulator with both kinds of constraints (block ``plant``).
+
+Model (13) in linearizing coordinates w = (xi_1, q_r): the nonholonomic
+constraints are eliminated through G (9) and R (12), q_dot = T(q) w_dot with
+T = blockdiag(G R, I).  The holonomic constraint phi(q_r) = 0 is enforced by the
+multiplier lambda_h, chosen so that the stabilized constraint acceleration of
+(22) vanishes (Baumgarte, the paper's W(phi)):
+
+    phi_dd + 2 alpha phi_d + beta^2 phi = 0.
+
+Since lambda_h is affine in the torque, lambda_h = lam_free + lam_gain u, the
+plant outputs the two coefficients (functions of the state only) and the
+static block :func:`contact_force` forms lambda_h; the plant itself has no
+direct feedthrough.
+
+States  : q (7) = (x, y, theta, phi_l, phi_r, q1, q2), dw (4) = w_dot
+Inputs  : u[0..3] = (tau_l, tau_r, tau_1, tau_2)
+Outputs : q[0..6], dw[0..3], phi[0..k-1], lam_free[0..k-1], lam_gain[0..4k-1]
+          (row-major k x 4)
+Params  : plant_alpha, plant_beta (constraint stabilization)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from derivation import NumericModel
+
+from .signals import block, solve, vec
+
+
+class PlantCore:
+    """The plant's numerics, shared by its update and output functions (memoized on x)."""
+
+    def __init__(self, model: NumericModel):
+        self.fn = model.fn.plant
+        self.p = model.p
+        self.k = len(model.inputs.constraint)
+        self._key: bytes | None = None
+        self._terms: tuple = ()
+
+    def terms(self, x: np.ndarray, alpha: float, beta: float):
+        key = x.tobytes() + np.array([alpha, beta]).tobytes()
+        if key == self._key:
+            return self._terms
+        k = self.k
+        q, dw = x[:7], x[7:11]
+        T, M1, n1, B1, phi, Jw, Jd = self.fn(q, dw, self.p)
+        X = np.linalg.solve(M1, np.column_stack((Jw.T, B1, n1)))  # M1^-1 [Jw^T B1 n1]
+        MJ, MB, Mn = X[:, :k], X[:, k:k + 4], X[:, k + 4]
+        S = Jw @ MJ
+        stab = Jd + 2.0 * alpha * (Jw @ dw) + beta * beta * phi
+        lam_free = solve(S, Jw @ Mn - stab)
+        lam_gain = -solve(S, Jw @ MB)
+        self._terms = (T, MJ, MB, Mn, phi, lam_free, lam_gain)
+        self._key = key
+        return self._terms
+
+    def derivative(self, x, u, alpha, beta):
+        T, MJ, MB, Mn, _, lam_free, lam_gain = self.terms(x, alpha, beta)
+        lam = lam_free + lam_gain @ u
+        ddw = MB @ u + MJ @ lam - Mn
+        return np.concatenate((T @ x[7:11], ddw))
+
+    def outputs(self, x, alpha, beta):
+        _, _, _, _, phi, lam_free, lam_gain = self.terms(x, alpha, beta)
+        return np.concatenate((x, phi, lam_free, lam_gain.ravel()))
+
+
+def plant(model: NumericModel, *, alpha: float = 10.0, beta: float = 10.0,
+          name: str = "plant"):
+    """The constrained plant as a ``control.nlsys`` (see the module docstring)."""
+    core = PlantCore(model)
+    k = core.k
+
+    def updfcn(t, x, u, params):
+        return core.derivative(x, u, params["plant_alpha"], params["plant_beta"])
+
+    def outfcn(t, x, u, params):
+        return core.outputs(x, params["plant_alpha"], params["plant_beta"])
+
+    sys = block(
+        updfcn, outfcn, name=name, inputs=vec("u", 4),
+        outputs=vec("q", 7) + vec("dw", 4) + vec("phi", k) + vec("lam_free", k)
+        + vec("lam_gain", 4 * k),
+        states=["x", "y", "theta", "phi_l", "phi_r", "q1", "q2",
+                "dxi1", "dxi2", "dq1", "dq2"],
+        params={"plant_alpha": float(alpha), "plant_beta": float(beta)},
+        feedthrough=False,
+    )
+    sys.core = core
+    return sys
+
+
+def contact_force(k: int = 1, name: str = "contact"):
+    """lambda_h = lam_free + lam_gain u: the contact force of (23) with stabilization.
+
+    Inputs  : lam_free[k], lam_gain[4k], u[4]
+    Outputs : lambda_h[k]
+    """
+
+    def outfcn(t, x, u, params):
+        return u[:k] + u[k:5 * k].reshape(k, 4) @ u[5 * k:5 * k + 4]
+
+    return block(None, outfcn, name=name,
+                 inputs=vec("lam_free", k) + vec("lam_gain", 4 * k) + vec("u", 4),
+                 outputs=vec("lambda_h", k), feedthrough=True)

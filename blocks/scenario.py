@@ -1,0 +1,721 @@
+"""A simulation scenario: physical parameters, gains, reference, initial state, solver.
+
+The paper's scenario (section 5 with CONVENTIONS.md's defaults) is
+``paper_scenario()`` and ships as ``scenarios/paper.toml``.
+
+Scenario files are TOML::
+
+    name = "paper"
+    [params]      m1, m2, mc, Ic, l1, l2, l, r, d, e, g
+    [gains]       Kp, Kd, Lambda, Kf, K0, K1, Gamma, lambda_d
+    [reference]   offset, amplitude, frequency, phase
+    [constraint]  phi, constrained, alpha, beta
+    [initial]     q, dq
+    [adaptation]  unknowns, a_hat0_ratio, projection
+    [loop]        force_loop, sensor_tau
+    [simulation]  horizon, rtol, atol, method, segments, output_dt
+
+Missing tables and keys take the defaults of the dataclasses below.  A gain is a
+number (times the identity), a list (the diagonal) or a list of lists (the
+matrix).  Sizes: with k constraints and n_a unknowns, Kp, Kd, Lambda and the
+reference vectors have n_zeta = 4 - k entries (3 for the paper), K0, K1 are 4x4,
+Kf is k x k, lambda_d has k entries and Gamma is n_a x n_a.  When k or n_a
+differ from the paper's, a missing gain is the paper's diagonal value times the
+identity of the right size (and a missing reference is the paper's, cut to
+n_zeta components).
+
+Every problem raises :class:`ScenarioError`, one line that names the key and
+its value, e.g. ``scenario paper.toml: [params] m1 = -3.0: must be positive``.
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+import re
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from derivation.parameters import (
+    DEFAULT_CONSTRAINED,
+    DEFAULT_CONSTRAINT,
+    DEFAULT_PARAMS,
+    DEFAULT_UNKNOWNS,
+    PARAM_NAMES,
+    VECTOR_NAMES,
+    validate_params,
+)
+
+
+def _values_equal(a, b) -> bool:
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        if a is None or b is None:
+            return False
+        a, b = np.asarray(a), np.asarray(b)
+        return a.shape == b.shape and bool(np.array_equal(a, b))
+    return a == b
+
+
+@dataclass(eq=False)
+class Gains:
+    """Controller gains, named as in the paper (section 5.4).
+
+    Kp, Kd, Lambda : (n_zeta x n_zeta) of (25); K0, K1 : (n_w x n_w) of (26);
+    Kf : (k x k) of (26); Gamma : (n_a x n_a) of (36); lambda_d : (k,) desired force.
+    """
+
+    Kp: np.ndarray = field(default_factory=lambda: 1000.0 * np.eye(3))
+    Kd: np.ndarray = field(default_factory=lambda: 100.0 * np.eye(3))
+    Lambda: np.ndarray = field(default_factory=lambda: 10.0 * np.eye(3))
+    Kf: np.ndarray = field(default_factory=lambda: 100.0 * np.eye(1))
+    K0: np.ndarray = field(default_factory=lambda: 100.0 * np.eye(4))
+    K1: np.ndarray = field(default_factory=lambda: 10.0 * np.eye(4))
+    Gamma: np.ndarray = field(default_factory=lambda: 1000.0 * np.eye(1))
+    lambda_d: np.ndarray = field(default_factory=lambda: np.array([10.0]))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Gains):
+            return NotImplemented
+        return all(_values_equal(getattr(self, f.name), getattr(other, f.name))
+                   for f in fields(self))
+
+
+@dataclass(eq=False)
+class Reference:
+    """zeta_d(t) = offset + amplitude * sin(frequency * t + phase), per component.
+
+    The paper's (50): (1.5 sin t, 1.5 cos t, pi/4 (1 - cos t)).
+    """
+
+    offset: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, math.pi / 4]))
+    amplitude: np.ndarray = field(default_factory=lambda: np.array([1.5, 1.5, -math.pi / 4]))
+    frequency: np.ndarray = field(default_factory=lambda: np.ones(3))
+    phase: np.ndarray = field(default_factory=lambda: np.array([0.0, math.pi / 2, math.pi / 2]))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Reference):
+            return NotImplemented
+        return all(_values_equal(getattr(self, f.name), getattr(other, f.name))
+                   for f in fields(self))
+
+
+@dataclass(eq=False)
+class Scenario:
+    """Everything a run needs.  Defaults: the paper's scenario.
+
+    ``==`` compares every field except ``source_text`` (arrays element-wise), so a
+    scenario read from a file equals the one built in code with the same values.
+    """
+
+    name: str = "paper"
+    params: dict = field(default_factory=lambda: dict(DEFAULT_PARAMS))
+    gains: Gains = field(default_factory=Gains)
+    reference: Reference = field(default_factory=Reference)
+    #: holonomic constraint(s) phi(q_r) = 0 and the coordinates they fix
+    constraint: tuple[str, ...] = ("l1 + l2*sin(q2)",)
+    constrained: tuple[str, ...] = ("q2",)
+    #: constraint stabilization W(phi) = phi_dd + 2 alpha phi_d + beta^2 phi
+    alpha: float = 10.0
+    beta: float = 10.0
+    #: initial generalized coordinates (None: CONVENTIONS.md's, q_2r on the constraint)
+    q0: np.ndarray | None = None
+    #: initial generalized velocity (only its admissible part is used)
+    dq0: np.ndarray = field(default_factory=lambda: np.zeros(7))
+    #: move q0's constrained coordinates onto phi = 0 (False: start off the constraint)
+    on_constraint: bool = True
+    #: adaptive case: estimated parameters, initial estimate as a fraction of the truth
+    unknowns: tuple[str, ...] = ("b",)
+    a_hat0_ratio: float = 0.5
+    #: parameter projection: None (the law as printed) or (low, high) as fractions of truth
+    projection: tuple[float, float] | None = None
+    #: force loop: "exact" (the affine algebraic loop solved exactly) or "sensor"
+    force_loop: str = "exact"
+    sensor_tau: float = 1e-3
+    #: solver
+    horizon: float = 20.0
+    rtol: float = 1e-6
+    atol: float = 1e-8
+    method: str = "LSODA"
+    segments: int = 40
+    output_dt: float = 0.01
+    #: text of the file it was read from (recorded as static data)
+    source_text: str = ""
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Scenario):
+            return NotImplemented
+        return all(_values_equal(getattr(self, f.name), getattr(other, f.name))
+                   for f in fields(self) if f.name != "source_text")
+
+
+# ====================================================================== reading
+
+class ScenarioError(ValueError):
+    """A scenario file or mapping that cannot be used; the message is one line."""
+
+
+#: the keys of each table (and the order in which scenario_to_dict writes them)
+TABLES: dict[str, tuple[str, ...]] = {
+    "params": PARAM_NAMES,
+    "gains": ("Kp", "Kd", "Lambda", "Kf", "K0", "K1", "Gamma", "lambda_d"),
+    "reference": ("offset", "amplitude", "frequency", "phase"),
+    "constraint": ("phi", "constrained", "alpha", "beta"),
+    "initial": ("q", "dq", "on_constraint"),
+    "adaptation": ("unknowns", "a_hat0_ratio", "projection"),
+    "loop": ("force_loop", "sensor_tau"),
+    "simulation": ("horizon", "rtol", "atol", "method", "segments", "output_dt"),
+}
+TOP_LEVEL_KEYS: tuple[str, ...] = ("name",)
+METHODS: tuple[str, ...] = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+FORCE_LOOPS: tuple[str, ...] = ("exact", "sensor")
+COORDINATES: tuple[str, ...] = ("x", "y", "theta", "phi_l", "phi_r", "q1", "q2")
+#: manipulator coordinates q_r: those a holonomic constraint may fix
+MANIPULATOR_COORDINATES: tuple[str, ...] = ("q1", "q2")
+N_W = 4  # w = (xi_1, q_r)
+#: function names allowed in a constraint expression (as SymPy reads them)
+_FUNCTIONS = frozenset({
+    "sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh",
+    "exp", "log", "sqrt", "Abs",
+})
+_CONSTANTS = frozenset({"pi"})
+_OPERATORS = {
+    ast.BitXor: "^", ast.BitAnd: "&", ast.BitOr: "|", ast.Mod: "%", ast.FloorDiv: "//",
+    ast.MatMult: "@", ast.LShift: "<<", ast.RShift: ">>", ast.Invert: "~", ast.Not: "not",
+}
+_SYMMETRIC = ("Kp", "Kd", "Lambda", "Gamma")  # symmetric positive definite (25), (36)
+_POSITIVE = ("Kf", "K0", "K1")                # positive definite (26)
+
+
+def _fmt(value, limit: int = 72) -> str:
+    """A value as it would read in the file, on one line and not too long."""
+    if isinstance(value, bool):
+        text = "true" if value else "false"
+    elif isinstance(value, np.ndarray):
+        text = repr(value.tolist())
+    elif isinstance(value, dict):
+        text = "{" + ", ".join(f"{k} = {_fmt(v, limit)}" for k, v in value.items()) + "}"
+    else:
+        text = repr(value)
+    text = text.replace("\n", " ").replace("\r", " ")
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+class _Reader:
+    """Validates one scenario mapping; every error names its source, table and key."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, message: str) -> ScenarioError:
+        return ScenarioError(f"scenario {self.source}: {message}".replace("\n", " "))
+
+    def where(self, table: str | None, key: str, value=None, show: bool = True) -> str:
+        head = f"[{table}] {key}" if table else key
+        return f"{head} = {_fmt(value)}" if show else head
+
+    # ---------------------------------------------------------- scalars
+    def number(self, table, key, value) -> float:
+        if not _is_number(value):
+            raise self.fail(f"{self.where(table, key, value)}: expected a number")
+        value = float(value)
+        if not math.isfinite(value):
+            raise self.fail(f"{self.where(table, key, value)}: must be finite")
+        return value
+
+    def positive(self, table, key, value) -> float:
+        out = self.number(table, key, value)
+        if out <= 0:
+            raise self.fail(f"{self.where(table, key, value)}: must be positive")
+        return out
+
+    def string(self, table, key, value) -> str:
+        if not isinstance(value, str):
+            raise self.fail(f"{self.where(table, key, value)}: expected a string")
+        return value
+
+    def choice(self, table, key, value, options) -> str:
+        value = self.string(table, key, value)
+        if value not in options:
+            raise self.fail(
+                f"{self.where(table, key, value)}: must be one of {', '.join(options)}"
+            )
+        return value
+
+    def names(self, table, key, value, options, what: str) -> tuple[str, ...]:
+        if isinstance(value, str):
+            value = [value]
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise self.fail(f"{self.where(table, key, value)}: expected a list of names")
+        for v in value:
+            if v not in options:
+                raise self.fail(
+                    f"{self.where(table, key, value)}: {v!r} is not {what} "
+                    f"(known: {', '.join(options)})"
+                )
+        dup = sorted({v for v in value if value.count(v) > 1})
+        if dup:
+            raise self.fail(f"{self.where(table, key, value)}: {dup[0]!r} given twice")
+        return tuple(value)
+
+    # ---------------------------------------------------------- arrays
+    def vector(self, table, key, value, n: int, scalar_ok: bool = False) -> np.ndarray:
+        if scalar_ok and _is_number(value):
+            return np.full(n, self.number(table, key, value))
+        if not isinstance(value, list) or len(value) != n or not all(map(_is_number, value)):
+            expected = (f"a list of {n} number{'s' if n > 1 else ''}"
+                        + (" or a number" if scalar_ok else ""))
+            raise self.fail(f"{self.where(table, key, value)}: expected {expected}")
+        out = np.array([float(v) for v in value])
+        if not np.all(np.isfinite(out)):
+            raise self.fail(f"{self.where(table, key, value)}: must be finite")
+        return out
+
+    def matrix(self, key, value, n: int, symmetric: bool) -> np.ndarray:
+        table = "gains"
+        if _is_number(value):
+            K = self.number(table, key, value) * np.eye(n)
+        elif isinstance(value, list) and len(value) == n and all(map(_is_number, value)):
+            K = np.diag([float(v) for v in value])
+        elif (
+            isinstance(value, list) and len(value) == n
+            and all(isinstance(row, list) and len(row) == n and all(map(_is_number, row))
+                    for row in value)
+        ):
+            K = np.array([[float(v) for v in row] for row in value])
+        else:
+            raise self.fail(
+                f"{self.where(table, key, value)}: expected a number, a list of {n} "
+                f"number{'s' if n > 1 else ''} or a {n}x{n} list of lists"
+            )
+        if not np.all(np.isfinite(K)):
+            raise self.fail(f"{self.where(table, key, value)}: must be finite")
+        scale = max(1.0, float(np.max(np.abs(K))))
+        if symmetric and not np.allclose(K, K.T, rtol=0.0, atol=1e-12 * scale):
+            raise self.fail(f"{self.where(table, key, value)}: not symmetric")
+        sym = (K + K.T) / 2
+        low = float(np.min(np.linalg.eigvalsh(sym)))
+        if low <= 0:
+            part = "" if symmetric else " of the symmetric part"
+            raise self.fail(
+                f"{self.where(table, key, value)}: not positive definite "
+                f"(eigenvalue{part} {low:g})"
+            )
+        return sym if symmetric else K
+
+    # ---------------------------------------------------------- constraint text
+    def expression(self, value, text: str) -> None:
+        """phi must be an arithmetic expression in q1, q2 and the parameters."""
+        where = self.where("constraint", "phi", value)
+        try:
+            tree = ast.parse(text.strip(), mode="eval")
+        except SyntaxError as exc:
+            raise self.fail(f"{where}: cannot parse {text!r} ({exc.msg})") from None
+        allowed_names = set(MANIPULATOR_COORDINATES) | set(PARAM_NAMES) | _CONSTANTS
+        ops = (ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow, ast.USub, ast.UAdd)
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Expression | ast.Load) or isinstance(node, ops):
+                continue
+            if isinstance(node, ast.BinOp | ast.UnaryOp):
+                continue
+            if isinstance(node, ast.Constant) and _is_number(node.value):
+                continue
+            if isinstance(node, ast.Call):
+                if (not isinstance(node.func, ast.Name) or node.func.id not in _FUNCTIONS
+                        or node.keywords):
+                    name = getattr(node.func, "id", ast.unparse(node.func))
+                    raise self.fail(
+                        f"{where}: unknown function {name!r} "
+                        f"(known: {', '.join(sorted(_FUNCTIONS))})"
+                    )
+                continue
+            if isinstance(node, ast.Name):
+                if node.id in _FUNCTIONS:
+                    continue
+                if node.id not in allowed_names:
+                    raise self.fail(
+                        f"{where}: unknown name {node.id!r} "
+                        "(phi(q_r) may use q1, q2 and the parameters "
+                        f"{', '.join(PARAM_NAMES)})"
+                    )
+                continue
+            shown = _OPERATORS.get(type(node)) or ast.unparse(node) or type(node).__name__
+            raise self.fail(
+                f"{where}: {shown!r} is not allowed in a constraint "
+                "(use numbers, + - * / **, functions and names)"
+            )
+        used = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
+        if not used & set(MANIPULATOR_COORDINATES):
+            raise self.fail(f"{where}: does not depend on q1 or q2")
+
+
+def _tables(data: Mapping, reader: _Reader) -> dict[str, dict]:
+    """Check the layout: known tables, known keys; returns table -> mapping."""
+    out: dict[str, dict] = {}
+    for key, value in data.items():
+        if key in TABLES:
+            if not isinstance(value, Mapping):
+                raise reader.fail(f"{reader.where(None, key, value)}: expected a table [{key}]")
+            out[key] = dict(value)
+        elif key in TOP_LEVEL_KEYS:
+            continue
+        elif isinstance(value, Mapping):
+            raise reader.fail(f"unknown table [{key}] (known: {', '.join(TABLES)})")
+        else:
+            raise reader.fail(
+                f"unknown key {key} at top level (known: {', '.join(TOP_LEVEL_KEYS)} "
+                f"and the tables {', '.join(f'[{t}]' for t in TABLES)})"
+            )
+    for table, keys in TABLES.items():
+        for key in out.get(table, {}):
+            if key not in keys:
+                raise reader.fail(f"unknown key [{table}] {key} (known: {', '.join(keys)})")
+    return out
+
+
+def _default_matrix(default: np.ndarray, n: int) -> np.ndarray:
+    if default.shape[0] == n:
+        return default.copy()
+    return float(default[0, 0]) * np.eye(n)
+
+
+def _as_lists(value):
+    """Tuples and arrays (from Python callers) as the lists TOML would give."""
+    if isinstance(value, Mapping):
+        return {k: _as_lists(v) for k, v in value.items()}
+    if isinstance(value, tuple | list):
+        return [_as_lists(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _as_lists(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def scenario_from_dict(data: Mapping, source: str = "<dict>", source_text: str = "",
+                       check_constraint: bool = True) -> Scenario:
+    """A validated Scenario from a mapping laid out like the TOML file.
+
+    ``source`` names the origin in error messages; ``source_text`` is stored in
+    Scenario.source_text.  A key ``source_text`` in ``data`` (as written by
+    :func:`scenario_to_dict`) is used when ``source_text`` is not given.
+    ``check_constraint`` (default True) checks with the numeric model that the arm
+    can reach the constraint surface (this may run the derivation once for a
+    constraint other than the paper's).
+    """
+    reader = _Reader(source)
+    data = _as_lists(dict(data))
+    stored_text = data.pop("source_text", "")
+    if not source_text and isinstance(stored_text, str):
+        source_text = stored_text
+    tables = _tables(data, reader)
+    base = Scenario()
+
+    # ---------------------------------------------------------- name
+    name = base.name
+    if "name" in data:
+        name = reader.string(None, "name", data["name"])
+
+    # ---------------------------------------------------------- [params]
+    params_in = tables.get("params", {})
+    params: dict[str, float] = {}
+    for key, value in params_in.items():
+        number = reader.number("params", key, value)
+        where = reader.where("params", key, value)
+        if key == "e" and number == 0.0:
+            raise reader.fail(f"{where}: singular guidance point (det R = -l/(2e))")
+        if key == "d":
+            if number < 0:
+                raise reader.fail(f"{where}: must be >= 0")
+        elif number <= 0:
+            raise reader.fail(f"{where}: must be positive")
+        params[key] = number
+    try:
+        params = validate_params(params)
+    except ValueError as exc:  # whatever validate_params knows beyond the checks above
+        raise reader.fail(f"[params] {_fmt(params)}: {exc}") from None
+
+    # ---------------------------------------------------------- [constraint]
+    tc = tables.get("constraint", {})
+    constraint = tuple(base.constraint)
+    if "phi" in tc:
+        value = tc["phi"]
+        items = [value] if isinstance(value, str) else value
+        if (not isinstance(items, list) or not items
+                or not all(isinstance(v, str) and v.strip() for v in items)):
+            raise reader.fail(
+                f"{reader.where('constraint', 'phi', value)}: "
+                "expected a string or a list of strings"
+            )
+        if len(items) > len(MANIPULATOR_COORDINATES):
+            raise reader.fail(
+                f"{reader.where('constraint', 'phi', value)}: at most "
+                f"{len(MANIPULATOR_COORDINATES)} constraints (one per manipulator joint)"
+            )
+        for text in items:
+            reader.expression(value, text)
+        constraint = tuple(items)
+    k = len(constraint)
+    constrained = tuple(base.constrained)
+    if "constrained" in tc:
+        constrained = reader.names("constraint", "constrained", tc["constrained"],
+                                   MANIPULATOR_COORDINATES, "a manipulator coordinate")
+    if len(constrained) != k:
+        raise reader.fail(
+            f"{reader.where('constraint', 'constrained', list(constrained))}: "
+            f"expected {k} name{'s' if k > 1 else ''} (one per constraint phi)"
+        )
+    alpha = reader.positive("constraint", "alpha", tc.get("alpha", base.alpha))
+    beta = reader.positive("constraint", "beta", tc.get("beta", base.beta))
+    n_zeta = N_W - k
+
+    # ---------------------------------------------------------- [adaptation]
+    ta = tables.get("adaptation", {})
+    unknowns = tuple(base.unknowns)
+    if "unknowns" in ta:
+        unknowns = reader.names("adaptation", "unknowns", ta["unknowns"], VECTOR_NAMES,
+                                "a parameter")
+        if not unknowns:
+            raise reader.fail(
+                f"{reader.where('adaptation', 'unknowns', ta['unknowns'])}: "
+                "expected at least one parameter"
+            )
+    n_a = len(unknowns)
+    ratio = reader.positive("adaptation", "a_hat0_ratio", ta.get("a_hat0_ratio",
+                                                                 base.a_hat0_ratio))
+    projection = base.projection
+    if "projection" in ta and ta["projection"] is not False and ta["projection"] is not None:
+        value = ta["projection"]
+        where = reader.where("adaptation", "projection", value)
+        if not (isinstance(value, list | tuple) and len(value) == 2
+                and all(map(_is_number, value))):
+            raise reader.fail(f"{where}: expected [low, high] or false")
+        low, high = (reader.number("adaptation", "projection", v) for v in value)
+        if not 0 < low < high:
+            raise reader.fail(f"{where}: need 0 < low < high")
+        if not low <= ratio <= high:
+            raise reader.fail(
+                f"{where}: the initial estimate [adaptation] a_hat0_ratio = {ratio!r} "
+                "is outside [low, high]"
+            )
+        projection = (low, high)
+
+    # ---------------------------------------------------------- [gains]
+    tg = tables.get("gains", {})
+    sizes = {"Kp": n_zeta, "Kd": n_zeta, "Lambda": n_zeta, "K0": N_W, "K1": N_W,
+             "Kf": k, "Gamma": n_a}
+    gain_values = {}
+    for key, n in sizes.items():
+        if key in tg:
+            gain_values[key] = reader.matrix(key, tg[key], n, symmetric=key in _SYMMETRIC)
+        else:
+            gain_values[key] = _default_matrix(getattr(base.gains, key), n)
+    if "lambda_d" in tg:
+        lambda_d = reader.vector("gains", "lambda_d", tg["lambda_d"], k, scalar_ok=True)
+    else:
+        lambda_d = np.full(k, float(base.gains.lambda_d[0]))
+    gains = Gains(lambda_d=lambda_d, **gain_values)
+
+    # ---------------------------------------------------------- [reference]
+    tr = tables.get("reference", {})
+    ref_values = {}
+    for key in TABLES["reference"]:
+        if key in tr:
+            ref_values[key] = reader.vector("reference", key, tr[key], n_zeta)
+        else:
+            ref_values[key] = getattr(base.reference, key)[:n_zeta].copy()
+    reference = Reference(**ref_values)
+
+    # ---------------------------------------------------------- [initial]
+    ti = tables.get("initial", {})
+    q0 = None
+    if ti.get("q") is not None and ti.get("q") is not False:
+        q0 = reader.vector("initial", "q", ti["q"], len(COORDINATES))
+    dq0 = base.dq0.copy()
+    if "dq" in ti:
+        dq0 = reader.vector("initial", "dq", ti["dq"], len(COORDINATES))
+    on_constraint = ti.get("on_constraint", base.on_constraint)
+    if not isinstance(on_constraint, bool):
+        raise ScenarioError(f"scenario {reader.source}: [initial] on_constraint = "
+                            f"{on_constraint!r}: expected true or false")
+
+    # ---------------------------------------------------------- [loop]
+    tl = tables.get("loop", {})
+    force_loop = reader.choice("loop", "force_loop", tl.get("force_loop", base.force_loop),
+                               FORCE_LOOPS)
+    sensor_tau = reader.positive("loop", "sensor_tau", tl.get("sensor_tau", base.sensor_tau))
+
+    # ---------------------------------------------------------- [simulation]
+    ts = tables.get("simulation", {})
+    horizon = reader.positive("simulation", "horizon", ts.get("horizon", base.horizon))
+    rtol = reader.positive("simulation", "rtol", ts.get("rtol", base.rtol))
+    atol = reader.positive("simulation", "atol", ts.get("atol", base.atol))
+    method = reader.choice("simulation", "method", ts.get("method", base.method), METHODS)
+    segments = ts.get("segments", base.segments)
+    if not isinstance(segments, int) or isinstance(segments, bool):
+        raise reader.fail(f"{reader.where('simulation', 'segments', segments)}: "
+                          "expected an integer")
+    if segments < 1:
+        raise reader.fail(f"{reader.where('simulation', 'segments', segments)}: must be >= 1")
+    output_dt = reader.positive("simulation", "output_dt", ts.get("output_dt", base.output_dt))
+    if output_dt > horizon:
+        raise reader.fail(
+            f"{reader.where('simulation', 'output_dt', output_dt)}: "
+            f"exceeds the horizon {horizon!r}"
+        )
+
+    scenario = Scenario(
+        name=name, params=params, gains=gains, reference=reference,
+        constraint=constraint, constrained=constrained, alpha=alpha, beta=beta,
+        q0=q0, dq0=dq0, on_constraint=on_constraint, unknowns=unknowns, a_hat0_ratio=ratio, projection=projection,
+        force_loop=force_loop, sensor_tau=sensor_tau, horizon=horizon, rtol=rtol,
+        atol=atol, method=method, segments=segments, output_dt=output_dt,
+        source_text=source_text,
+    )
+    if check_constraint:
+        _check_reachable(scenario, reader)
+    return scenario
+
+
+def _check_reachable(s: Scenario, reader: _Reader) -> None:
+    """The arm must reach phi = 0 where d phi / d q_2r is regular (numeric model)."""
+    from derivation import ModelInputs, numeric_model
+
+    phi = s.constraint[0] if len(s.constraint) == 1 else list(s.constraint)
+    where = reader.where("constraint", "phi", phi)
+    start = np.zeros(len(COORDINATES)) if s.q0 is None else s.q0
+    try:
+        # the reachability does not depend on the unknowns: keep the paper's, so that
+        # only a new constraint needs a new derivation
+        inputs = ModelInputs(constraint=s.constraint, constrained=s.constrained,
+                             unknowns=DEFAULT_UNKNOWNS)
+        model = numeric_model(s.params, inputs=inputs)
+        q = model.solve_constrained(start)
+        dphi = np.atleast_2d(model.fn.tangent(q, np.zeros(N_W), model.p)[1])
+    except ValueError as exc:
+        message = str(exc)
+        if message.startswith("constraint:"):  # from solve_constrained or the derivation
+            raise reader.fail(f"{where}: {message[len('constraint:'):].strip()}") from None
+        raise reader.fail(f"{where}: cannot derive the model ({type(exc).__name__}: "
+                          f"{message})") from None
+    except Exception as exc:  # the derivation of an unusual constraint failed
+        raise reader.fail(f"{where}: cannot derive the model ({type(exc).__name__}: "
+                          f"{exc})") from None
+    smallest = float(np.min(np.linalg.svd(dphi, compute_uv=False)))
+    if smallest < 1e-4:
+        vals = ", ".join(f"{n}={s.params[n]:g}" for n in ("l1", "l2"))
+        raise reader.fail(
+            f"{where}: reached only where d phi / d q_2r is singular "
+            f"(smallest singular value {smallest:.3g}; {vals})"
+        )
+
+
+_LINE = re.compile(r"\(at line (\d+), column (\d+)\)")
+
+
+def parse_scenario(text: str, name: str = "<string>", check_constraint: bool = True
+                   ) -> Scenario:
+    """A validated Scenario from TOML text; ``name`` labels the source in messages.
+
+    Raises
+    ------
+    ScenarioError
+        one line naming the key and its value (or the TOML syntax error's line).
+    """
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        message = str(exc).replace("\n", " ")
+        match = _LINE.search(message)
+        if match:
+            detail = _LINE.sub("", message).strip()
+            raise ScenarioError(
+                f"scenario {name}: TOML syntax error at line {match.group(1)}, "
+                f"column {match.group(2)}: {detail}"
+            ) from None
+        if "(at end of document)" in message:
+            detail = message.replace("(at end of document)", "").strip()
+            raise ScenarioError(
+                f"scenario {name}: TOML syntax error at line {max(1, len(text.splitlines()))}"
+                f" (end of document): {detail}"
+            ) from None
+        raise ScenarioError(f"scenario {name}: TOML syntax error: {message}") from None
+    if "source_text" in data:
+        raise ScenarioError(f"scenario {name}: unknown key source_text at top level "
+                            "(it is recorded, not read)")
+    return scenario_from_dict(data, source=name, source_text=text,
+                              check_constraint=check_constraint)
+
+
+def load_scenario(path: str | Path, check_constraint: bool = True) -> Scenario:
+    """A validated Scenario read from a TOML file (its text kept in source_text)."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"scenario {path}: cannot read ({exc})".replace("\n", " ")
+                            ) from None
+    return parse_scenario(text, str(path), check_constraint=check_constraint)
+
+
+def paper_scenario() -> Scenario:
+    """The paper's scenario (section 5) with CONVENTIONS.md's defaults."""
+    return Scenario()
+
+
+# ====================================================================== recording
+
+def _plain(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def scenario_to_dict(s: Scenario) -> dict:
+    """JSON-serializable record of a scenario, laid out like the TOML file.
+
+    Gains are full matrices (lists of lists), vectors lists; ``[initial] q`` is
+    None for the default initial state and ``[adaptation] projection`` is None for
+    the law as printed.  ``scenario_from_dict`` reads it back (the constraint
+    ``phi`` is always a list here; ``source_text`` is kept as a top-level key).
+    """
+    return {
+        "name": s.name,
+        "params": {k: float(s.params[k]) for k in PARAM_NAMES if k in s.params},
+        "gains": {k: _plain(getattr(s.gains, k)) for k in TABLES["gains"]},
+        "reference": {k: _plain(getattr(s.reference, k)) for k in TABLES["reference"]},
+        "constraint": {
+            "phi": list(s.constraint), "constrained": list(s.constrained),
+            "alpha": float(s.alpha), "beta": float(s.beta),
+        },
+        "initial": {"q": None if s.q0 is None else _plain(np.asarray(s.q0, dtype=float)),
+                    "dq": _plain(np.asarray(s.dq0, dtype=float)),
+                    "on_constraint": bool(s.on_constraint)},
+        "adaptation": {
+            "unknowns": list(s.unknowns), "a_hat0_ratio": float(s.a_hat0_ratio),
+            "projection": None if s.projection is None else [float(v) for v in s.projection],
+        },
+        "loop": {"force_loop": s.force_loop, "sensor_tau": float(s.sensor_tau)},
+        "simulation": {
+            "horizon": float(s.horizon), "rtol": float(s.rtol), "atol": float(s.atol),
+            "method": s.method, "segments": int(s.segments), "output_dt": float(s.output_dt),
+        },
+        "source_text": s.source_text,
+    }
+
+
+__all__ = [
+    "DEFAULT_CONSTRAINED", "DEFAULT_CONSTRAINT", "FORCE_LOOPS", "Gains", "METHODS",
+    "Reference", "Scenario", "ScenarioError", "TABLES", "load_scenario", "paper_scenario",
+    "parse_scenario", "scenario_from_dict", "scenario_to_dict",
+]

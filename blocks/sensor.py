@@ -1,0 +1,30 @@
+"""A force sensor (block ``sensor``): first-order lag of time constant tau.
+
+    tau lambda_meas_dot = lambda_h - lambda_meas
+
+Used by the ``loop="sensor"`` option of the force controller to break the
+algebraic loop physically; as tau -> 0 it approaches the exact loop.
+
+States  : lambda_meas[k]
+Inputs  : lambda_h[k]
+Outputs : lambda_meas[k]
+Params  : sensor_tau
+"""
+
+from __future__ import annotations
+
+from .signals import block, vec
+
+
+def force_sensor(k: int = 1, tau: float = 1e-3, name: str = "sensor"):
+    """The force-sensor block (see the module docstring)."""
+
+    def updfcn(t, x, u, params):
+        return (u - x) / params["sensor_tau"]
+
+    def outfcn(t, x, u, params):
+        return x
+
+    return block(updfcn, outfcn, name=name, inputs=vec("lambda_h", k),
+                 outputs=vec("lambda_meas", k), states=vec("lambda_meas_state", k),
+                 params={"sensor_tau": float(tau)}, feedthrough=False)

@@ -1,0 +1,52 @@
+"""Signal naming shared by the blocks: vector signals are ``name[i]``."""
+
+from __future__ import annotations
+
+import numpy as np
+import control as ct
+
+
+def vec(name: str, n: int) -> list[str]:
+    """``['name[0]', ..., 'name[n-1]']``."""
+    return [f"{name}[{i}]" for i in range(n)]
+
+
+def block(
+    updfcn,
+    outfcn,
+    *,
+    name: str,
+    inputs: list[str],
+    outputs: list[str],
+    states: list[str] | int | None = None,
+    params: dict | None = None,
+    feedthrough: bool,
+) -> ct.NonlinearIOSystem:
+    """A ``control.nlsys`` that also declares whether its outputs depend on its inputs.
+
+    ``feedthrough`` is what the diagram evaluator (:mod:`blocks.evaluate`) uses
+    to order the blocks; a block declared without feedthrough must compute its
+    outputs from (t, x) only.
+    """
+    kwargs = {"states": states} if updfcn is not None else {}
+    sys = ct.nlsys(updfcn, outfcn, inputs=inputs, outputs=outputs, params=params or {},
+                   name=name, **kwargs)
+    sys.feedthrough = feedthrough
+    return sys
+
+
+def as_matrix(value, n: int) -> np.ndarray:
+    """Scalar -> value * I_n, 1-D -> diag, 2-D -> as is."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        return float(arr) * np.eye(n)
+    if arr.ndim == 1:
+        return np.diag(arr)
+    return arr
+
+
+def solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.linalg.solve, with the 1x1 case (one holonomic constraint) as a division."""
+    if A.shape == (1, 1):
+        return b / A[0, 0]
+    return np.linalg.solve(A, b)

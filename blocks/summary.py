@@ -1,0 +1,86 @@
+"""The summary table of a run, shared by ``posforce simulate`` and ``posforce inspect``.
+
+A run is described by its time vector ``t`` (N,) and a dict of signals, each an
+array (N, dim); see :data:`SIGNALS`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: the signals of a run: name -> (description, unit)
+SIGNALS: dict[str, tuple[str, str]] = {
+    "q": ("generalized coordinates (x, y, theta, phi_l, phi_r, q1, q2)", "m, rad"),
+    "dw": ("velocity in linearizing coordinates (xi1_dot, q1_dot, q2_dot)", "m/s, rad/s"),
+    "zeta": ("free coordinates zeta = (xi1, q1)", "m, rad"),
+    "zeta_d": ("desired zeta_d (50)", "m, rad"),
+    "e": ("position error e = zeta - zeta_d", "m, rad"),
+    "lambda_h": ("contact force lambda_h", "N"),
+    "lambda_d": ("desired force lambda_d", "N"),
+    "e_lambda": ("force error lambda_h - lambda_d", "N"),
+    "phi": ("holonomic constraint value phi", "m"),
+    "u": ("torques (tau_l, tau_r, tau_1, tau_2)", "N m"),
+    "u_p": ("position-control torques u_p of (24)-(25)", "N m"),
+    "u_f": ("force-control signal u_f of (26)", "N"),
+    "a_hat": ("parameter estimates a_hat (36)", "SI"),
+    "V": ("Lyapunov function V (27) or V_a (37)", "J"),
+}
+
+
+def summarize(t: np.ndarray, signals: dict[str, np.ndarray], extra: dict | None = None) -> dict:
+    """Final and peak values of the errors, constraint and estimates.
+
+    Peaks are taken over the whole run, like the paper's figures; the final
+    ``e_lambda`` is signed.  ``extra`` (wall time, right-hand-side evaluations,
+    ...) is appended as given.
+    """
+    t = np.asarray(t, dtype=float)
+    e = np.asarray(signals["e"], dtype=float)
+    el = np.asarray(signals["e_lambda"], dtype=float)[:, 0]
+    phi = np.asarray(signals["phi"], dtype=float)[:, 0]
+    out: dict = {
+        "t_end": float(t[-1]) if t.size else 0.0,
+        "samples": int(t.size),
+    }
+    for i in range(e.shape[1]):
+        out[f"final_abs_e{i + 1}"] = float(abs(e[-1, i]))
+        out[f"peak_abs_e{i + 1}"] = float(np.max(np.abs(e[:, i])))
+    out["final_e_lambda"] = float(el[-1])
+    out["peak_abs_e_lambda"] = float(np.max(np.abs(el)))
+    out["final_abs_phi"] = float(abs(phi[-1]))
+    out["peak_abs_phi"] = float(np.max(np.abs(phi)))
+    if "a_hat" in signals and np.asarray(signals["a_hat"]).size:
+        ah = np.asarray(signals["a_hat"], dtype=float)
+        out["final_a_hat"] = [float(v) for v in ah[-1]]
+    else:
+        out["final_a_hat"] = None
+    out.update(extra or {})
+    return out
+
+
+def _fmt(value) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, list):
+        return "[" + ", ".join(_fmt(v) for v in value) + "]"
+    if isinstance(value, float):
+        if value == 0 or (1e-3 <= abs(value) < 1e5):
+            return f"{value:.4g}"
+        return f"{value:.3e}" if math.isfinite(value) else str(value)
+    return str(value)
+
+
+def format_summary(summaries: dict[str, dict]) -> str:
+    """A plain-text table: one row per quantity, one column per case."""
+    cases = list(summaries)
+    keys: list[str] = []
+    for s in summaries.values():
+        keys += [k for k in s if k not in keys]
+    width = max(len(k) for k in keys) + 2
+    colw = max(14, *(len(c) + 2 for c in cases))
+    lines = ["".ljust(width) + "".join(c.rjust(colw) for c in cases)]
+    for k in keys:
+        lines.append(k.ljust(width) + "".join(_fmt(summaries[c].get(k)).rjust(colw) for c in cases))
+    return "\n".join(lines)

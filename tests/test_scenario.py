@@ -1,0 +1,303 @@
+"""Scenario files: the shipped paper scenario, defaults, and every kind of bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from blocks.scenario import (
+    Gains,
+    Reference,
+    Scenario,
+    ScenarioError,
+    load_scenario,
+    paper_scenario,
+    parse_scenario,
+    scenario_from_dict,
+    scenario_to_dict,
+)
+from derivation.parameters import DEFAULT_PARAMS
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "scenarios" / "paper.toml"
+
+
+def _toml_value(value) -> str:
+    """A Python number / list (of lists) as TOML (repr of floats round-trips)."""
+    if isinstance(value, list | tuple | np.ndarray):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(float(value))
+
+
+# ------------------------------------------------------------------ the paper
+
+def test_shipped_file_equals_the_defaults():
+    s = load_scenario(PAPER)
+    assert s == paper_scenario()
+    assert s == Scenario()
+    assert s.source_text == PAPER.read_text(encoding="utf-8")
+    assert s.q0 is None and s.projection is None
+
+
+def test_paper_defaults_match_the_paper_and_conventions():
+    s = paper_scenario()
+    assert s.params == DEFAULT_PARAMS
+    np.testing.assert_array_equal(s.gains.Kp, 1000 * np.eye(3))
+    np.testing.assert_array_equal(s.gains.lambda_d, [10.0])
+    # (50): zeta_d(t) = (1.5 sin t, 1.5 cos t, pi/4 (1 - cos t))
+    ref = s.reference
+    for t in np.linspace(0.0, 7.0, 15):
+        zd = ref.offset + ref.amplitude * np.sin(ref.frequency * t + ref.phase)
+        np.testing.assert_allclose(
+            zd, [1.5 * math.sin(t), 1.5 * math.cos(t), math.pi / 4 * (1 - math.cos(t))],
+            atol=1e-15,
+        )
+
+
+def test_empty_file_takes_the_defaults():
+    s = parse_scenario("", "empty.toml")
+    assert s == paper_scenario()
+    assert s.source_text == ""
+
+
+def test_equality_sees_array_differences():
+    s = paper_scenario()
+    other = paper_scenario()
+    other.gains.Kp = other.gains.Kp.copy()
+    other.gains.Kp[0, 0] = 999.0
+    assert s != other
+    assert Gains() == Gains() and Reference() == Reference()
+
+
+def test_to_dict_is_json_and_round_trips():
+    s = load_scenario(PAPER)
+    record = json.loads(json.dumps(scenario_to_dict(s)))
+    back = scenario_from_dict(record)
+    assert back == s
+    assert back.source_text == s.source_text
+    assert record["gains"]["Kp"] == (1000 * np.eye(3)).tolist()
+    assert record["initial"]["q"] is None
+
+
+def test_to_dict_round_trips_non_defaults():
+    text = """
+name = "custom"
+[params]
+l1 = 0.5
+[initial]
+q = [0.1, 0.2, 0.3, 0, 0, 0.4, -0.5]
+dq = [0.0, 0.0, 0.1, 0.0, 0.0, 0.0, 0.0]
+[adaptation]
+unknowns = ["b", "a"]
+a_hat0_ratio = 0.8
+projection = [0.1, 10.0]
+[loop]
+force_loop = "sensor"
+sensor_tau = 0.01
+[simulation]
+method = "Radau"
+segments = 3
+"""
+    s = parse_scenario(text, "custom.toml")
+    assert s.name == "custom" and s.params["l1"] == 0.5
+    assert s.unknowns == ("b", "a") and s.projection == (0.1, 10.0)
+    np.testing.assert_array_equal(s.gains.Gamma, 1000 * np.eye(2))
+    np.testing.assert_array_equal(s.q0, [0.1, 0.2, 0.3, 0, 0, 0.4, -0.5])
+    assert s.force_loop == "sensor" and s.method == "Radau" and s.segments == 3
+    back = scenario_from_dict(json.loads(json.dumps(scenario_to_dict(s))))
+    assert back == s
+
+
+def test_gain_forms():
+    text = """
+[gains]
+Kp = [[2.0, 0.5, 0.0], [0.5, 2.0, 0.0], [0.0, 0.0, 1.0]]
+Kd = [1.0, 2.0, 3.0]
+Lambda = 4
+K0 = [[1.0, 5.0, 0.0, 0.0], [-5.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+Kf = [[7.0]]
+lambda_d = 3.0
+"""
+    g = parse_scenario(text, "g.toml").gains
+    np.testing.assert_array_equal(g.Kp, [[2.0, 0.5, 0.0], [0.5, 2.0, 0.0], [0.0, 0.0, 1.0]])
+    np.testing.assert_array_equal(g.Kd, np.diag([1.0, 2.0, 3.0]))
+    np.testing.assert_array_equal(g.Lambda, 4 * np.eye(3))
+    # K0 need not be symmetric, only positive definite (x^T K0 x > 0)
+    assert g.K0[0, 1] == 5.0 and g.K0[1, 0] == -5.0
+    np.testing.assert_array_equal(g.Kf, [[7.0]])
+    np.testing.assert_array_equal(g.lambda_d, [3.0])
+
+
+# ------------------------------------------------------------------ bad input
+
+BAD = [
+    # ([table] key = value text, regex the message must match)
+    ("[params]\nm1 = -3.0", r"^scenario bad\.toml: \[params\] m1 = -3\.0: must be positive$"),
+    ("[params]\nl2 = 0", r"\[params\] l2 = 0: must be positive"),
+    ("[params]\nd = -0.1", r"\[params\] d = -0\.1: must be >= 0"),
+    ("[params]\ne = 0", r"\[params\] e = 0: singular guidance point \(det R = -l/\(2e\)\)"),
+    ("[params]\ng = 'x'", r"\[params\] g = 'x': expected a number"),
+    ("[params]\nmc = true", r"\[params\] mc = true: expected a number"),
+    ("[params]\nm2 = inf", r"\[params\] m2 = inf: must be finite"),
+    ("[params]\nm3 = 1.0", r"unknown key \[params\] m3"),
+    ("[gains]\nKq = 1.0", r"unknown key \[gains\] Kq"),
+    ("[foo]\na = 1", r"unknown table \[foo\]"),
+    ("foo = 1", r"unknown key foo at top level"),
+    ("[params.sub]\na = 1", r"unknown key \[params\] sub"),
+    ("params = 3", r"params = 3: expected a table \[params\]"),
+    ("name = 3", r"name = 3: expected a string"),
+    ("name = 'x'\n\n[params]\nm1 = ", r"TOML syntax error at line 4"),
+    ("[params]\nm1 = 1\nm1 = 2", r"TOML syntax error at line 3"),
+    ("[params]\nm1 = 1\n\nm1 == 2\n[gains]", r"TOML syntax error at line 4, column"),
+    ("[simulation]\nhorizon = 'abc'", r"\[simulation\] horizon = 'abc': expected a number"),
+    ("[simulation]\nhorizon = 0", r"\[simulation\] horizon = 0: must be positive"),
+    ("[simulation]\nhorizon = -1.0", r"\[simulation\] horizon = -1\.0: must be positive"),
+    ("[simulation]\nrtol = 0.0", r"\[simulation\] rtol = 0\.0: must be positive"),
+    ("[simulation]\natol = -1e-9", r"\[simulation\] atol = -1e-09: must be positive"),
+    ("[simulation]\nmethod = 'Euler'", r"\[simulation\] method = 'Euler': must be one of RK45"),
+    ("[simulation]\nsegments = 0", r"\[simulation\] segments = 0: must be >= 1"),
+    ("[simulation]\nsegments = 2.5", r"\[simulation\] segments = 2\.5: expected an integer"),
+    ("[simulation]\noutput_dt = 0", r"\[simulation\] output_dt = 0: must be positive"),
+    ("[simulation]\nhorizon = 1.0\noutput_dt = 2.0",
+     r"\[simulation\] output_dt = 2\.0: exceeds the horizon"),
+    ("[loop]\nsensor_tau = 0", r"\[loop\] sensor_tau = 0: must be positive"),
+    ("[loop]\nforce_loop = 'magic'", r"\[loop\] force_loop = 'magic': must be one of exact"),
+    ("[constraint]\nalpha = 0", r"\[constraint\] alpha = 0: must be positive"),
+    ("[constraint]\nbeta = -10.0", r"\[constraint\] beta = -10\.0: must be positive"),
+    ("[constraint]\nphi = 3", r"\[constraint\] phi = 3: expected a string or a list of strings"),
+    ("[constraint]\nphi = 'l1 + l2*sin(q3)'", r"\[constraint\] phi = .*unknown name 'q3'"),
+    ("[constraint]\nphi = 'l1 + l2*sinh(q2'", r"\[constraint\] phi = .*cannot parse"),
+    ("[constraint]\nphi = 'l1 ^ q2'", r"\[constraint\] phi = .*'\^' is not allowed"),
+    ("[constraint]\nphi = 'foo(q2)'", r"\[constraint\] phi = .*unknown function 'foo'"),
+    ("[constraint]\nphi = 'l1 + l2'", r"\[constraint\] phi = .*does not depend on q1 or q2"),
+    ("[constraint]\nconstrained = ['x']", r"\[constraint\] constrained = \['x'\]: 'x' is not"),
+    ("[constraint]\nconstrained = ['q1', 'q2']",
+     r"\[constraint\] constrained = \['q1', 'q2'\]: expected 1 name"),
+    ("[params]\nl1 = 1.2", r"\[constraint\] phi = 'l1 \+ l2\*sin\(q2\)': the arm cannot reach"),
+    ("[params]\nl1 = 1.0\nl2 = 1.0", r"\[constraint\] phi = .*singular"),
+    ("[gains]\nKp = [[1.0, 2.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]",
+     r"\[gains\] Kp = .*: not symmetric"),
+    ("[gains]\nLambda = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.5, 0.0, 1.0]]",
+     r"\[gains\] Lambda = .*: not symmetric"),
+    ("[gains]\nKp = [1.0, -1.0, 2.0]", r"\[gains\] Kp = \[1\.0, -1\.0, 2\.0\]: not positive "
+     r"definite \(eigenvalue -1\)"),
+    ("[gains]\nKd = 0", r"\[gains\] Kd = 0: not positive definite"),
+    ("[gains]\nGamma = -1.0", r"\[gains\] Gamma = -1\.0: not positive definite"),
+    ("[gains]\nKf = [[-2.0]]", r"\[gains\] Kf = \[\[-2\.0\]\]: not positive definite"),
+    ("[gains]\nK1 = [[1.0, 3.0, 0.0, 0.0], [3.0, 1.0, 0.0, 0.0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]]",
+     r"\[gains\] K1 = .*: not positive definite \(eigenvalue of the symmetric part -2\)"),
+    ("[gains]\nK0 = [1.0, 2.0, 3.0]", r"\[gains\] K0 = .*: expected a number, a list of 4"),
+    ("[gains]\nKp = 'big'", r"\[gains\] Kp = 'big': expected a number"),
+    ("[gains]\nKf = [1.0, 2.0]", r"\[gains\] Kf = \[1\.0, 2\.0\]: expected a number"),
+    ("[gains]\nlambda_d = [1.0, 2.0]", r"\[gains\] lambda_d = \[1\.0, 2\.0\]: expected a list"),
+    ("[adaptation]\nunknowns = ['b', 'a']\n[gains]\nGamma = [[1.0]]",
+     r"\[gains\] Gamma = \[\[1\.0\]\]: expected a number, a list of 2 numbers or a 2x2"),
+    ("[reference]\noffset = [0.0, 1.0]", r"\[reference\] offset = \[0\.0, 1\.0\]: expected a "
+     r"list of 3 numbers"),
+    ("[reference]\nphase = [0.0, 'a', 1.0]", r"\[reference\] phase = .*: expected a list"),
+    ("[reference]\namplitude = [0.0, nan, 1.0]", r"\[reference\] amplitude = .*: must be finite"),
+    ("[initial]\nq = [0.0, 0.0]", r"\[initial\] q = \[0\.0, 0\.0\]: expected a list of 7"),
+    ("[initial]\ndq = 0", r"\[initial\] dq = 0: expected a list of 7 numbers"),
+    ("[adaptation]\nunknowns = ['zz']", r"\[adaptation\] unknowns = \['zz'\]: 'zz' is not a "
+     r"parameter"),
+    ("[adaptation]\nunknowns = ['b', 'b']", r"\[adaptation\] unknowns = .*'b' given twice"),
+    ("[adaptation]\nunknowns = []", r"\[adaptation\] unknowns = \[\]: expected at least one"),
+    ("[adaptation]\na_hat0_ratio = 0", r"\[adaptation\] a_hat0_ratio = 0: must be positive"),
+    ("[adaptation]\nprojection = true",
+     r"\[adaptation\] projection = true: expected \[low, high\]"),
+    ("[adaptation]\nprojection = [2.0, 1.0]", r"\[adaptation\] projection = \[2\.0, 1\.0\]: "
+     r"need 0 < low < high"),
+    ("[adaptation]\nprojection = [0.6, 2.0]", r"\[adaptation\] projection = .*a_hat0_ratio = 0\.5"
+     r" is outside"),
+]
+
+
+@pytest.mark.parametrize(("text", "pattern"), BAD, ids=[b[1][:40] for b in BAD])
+def test_bad_input_raises_one_line_naming_the_key(text, pattern):
+    with pytest.raises(ScenarioError, match=pattern) as info:
+        parse_scenario(text, "bad.toml")
+    message = str(info.value)
+    assert "\n" not in message
+    assert message.startswith("scenario bad.toml: ")
+    assert isinstance(info.value, ValueError)
+
+
+def test_missing_file_is_a_scenario_error(tmp_path):
+    with pytest.raises(ScenarioError, match=r"cannot read"):
+        load_scenario(tmp_path / "nope.toml")
+
+
+def test_source_text_is_not_a_key():
+    with pytest.raises(ScenarioError, match=r"unknown key source_text"):
+        parse_scenario("source_text = 'x'", "bad.toml")
+
+
+# ------------------------------------------------------------------ properties
+
+positive = st.floats(min_value=1e-3, max_value=1e6, allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    kp=st.lists(positive, min_size=3, max_size=3),
+    kd=st.lists(positive, min_size=3, max_size=3),
+    lam=st.lists(positive, min_size=3, max_size=3),
+    k0=st.lists(positive, min_size=4, max_size=4),
+    k1=st.lists(positive, min_size=4, max_size=4),
+    kf=st.lists(positive, min_size=1, max_size=1),
+    gamma=st.lists(positive, min_size=1, max_size=1),
+    full=st.booleans(),
+)
+def test_diagonal_positive_gains_round_trip(kp, kd, lam, k0, k1, kf, gamma, full):
+    values = {"Kp": kp, "Kd": kd, "Lambda": lam, "K0": k0, "K1": k1, "Kf": kf, "Gamma": gamma}
+    lines = ["[gains]"]
+    for key, diag in values.items():
+        written = np.diag(diag).tolist() if full else diag
+        lines.append(f"{key} = {_toml_value(written)}")
+    s = parse_scenario("\n".join(lines), "diag.toml")
+    for key, diag in values.items():
+        np.testing.assert_array_equal(getattr(s.gains, key), np.diag(diag))
+    record = json.loads(json.dumps(scenario_to_dict(s)))
+    assert scenario_from_dict(record) == s
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    key=st.sampled_from(["Kp", "Kd", "Lambda", "K0", "K1"]),
+    seed=st.integers(min_value=0, max_value=2**32 - 1),
+    negative=st.floats(min_value=-100.0, max_value=-0.01),
+    others=st.lists(st.floats(min_value=-100.0, max_value=100.0), min_size=3, max_size=3),
+)
+def test_symmetric_matrix_with_a_negative_eigenvalue_is_rejected(key, seed, negative, others):
+    n = 4 if key in ("K0", "K1") else 3
+    rng = np.random.default_rng(seed)
+    rotation, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    eigenvalues = np.array([negative] + others[: n - 1])
+    M = rotation @ np.diag(eigenvalues) @ rotation.T
+    M = (M + M.T) / 2  # exactly symmetric
+    assert np.min(np.linalg.eigvalsh(M)) < 0
+    text = f"[gains]\n{key} = {_toml_value(M.tolist())}"
+    with pytest.raises(ScenarioError, match=rf"\[gains\] {key} = .*not positive definite") as info:
+        parse_scenario(text, "neg.toml")
+    assert "\n" not in str(info.value)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    seed=st.integers(min_value=0, max_value=2**32 - 1),
+    skew=st.floats(min_value=1e-3, max_value=10.0),
+)
+def test_non_symmetric_matrix_is_rejected(seed, skew):
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((3, 3))
+    M = A @ A.T + 3 * np.eye(3)
+    M[0, 1] += skew
+    text = f"[gains]\nKd = {_toml_value(M.tolist())}"
+    with pytest.raises(ScenarioError, match=r"\[gains\] Kd = .*: not symmetric"):
+        parse_scenario(text, "skew.toml")
