@@ -7,7 +7,7 @@ componentwise: a component at a bound whose update points outward is frozen
 States  : a_hat[n_a]
 Inputs  : Ys[n_a] = Y^T s (from the position controller)
 Outputs : a_hat[n_a]
-Params  : adapt_Gamma (n_a x n_a), adapt_low, adapt_high (n_a; -inf/inf without projection)
+Params  : adapt_Gamma (n_a x n_a)
 """
 
 from __future__ import annotations
@@ -24,22 +24,24 @@ def adaptation_law(n_a: int, Gamma, projection=None, name: str = "adaptation"):
     ----------
     projection : None, or (low, high) arrays of bounds for a_hat.
     """
-    low = np.full(n_a, -np.inf) if projection is None else np.asarray(projection[0], float)
-    high = np.full(n_a, np.inf) if projection is None else np.asarray(projection[1], float)
-
     def updfcn(t, x, u, params):
-        da = -params["adapt_Gamma"] @ u
-        lo, hi = params["adapt_low"], params["adapt_high"]
-        frozen = ((x <= lo) & (da < 0)) | ((x >= hi) & (da > 0))
-        if frozen.any():
-            da = np.where(frozen, 0.0, da)
-        return da
+        return -params["adapt_Gamma"] @ u
+
+    if projection is not None:
+        lo = np.asarray(projection[0], float)
+        hi = np.asarray(projection[1], float)
+        if lo.shape != (n_a,) or hi.shape != (n_a,) or np.any(lo >= hi):
+            raise ValueError("projection: need low < high, one pair per estimated parameter")
+
+        def updfcn(t, x, u, params):  # noqa: F811 - the projected law
+            da = -params["adapt_Gamma"] @ u
+            frozen = ((x <= lo) & (da < 0)) | ((x >= hi) & (da > 0))
+            return np.where(frozen, 0.0, da) if frozen.any() else da
 
     def outfcn(t, x, u, params):
         return x
 
     return block(updfcn, outfcn, name=name, inputs=vec("Ys", n_a), outputs=vec("a_hat", n_a),
                  states=vec("a_hat_state", n_a),
-                 params={"adapt_Gamma": np.asarray(Gamma, float), "adapt_low": low,
-                         "adapt_high": high},
+                 params={"adapt_Gamma": np.asarray(Gamma, float)},
                  feedthrough=False)

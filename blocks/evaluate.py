@@ -13,8 +13,8 @@ numbers.
 
 from __future__ import annotations
 
-import numpy as np
 import control as ct
+import numpy as np
 
 
 class AlgebraicLoopError(ValueError):
@@ -69,15 +69,41 @@ class CompiledDiagram:
                 "feedthrough": bool(getattr(sub, "feedthrough", True)),
             })
         self.order = self._schedule(deps)
-        self._out_plan = [
-            (b["sys"].outfcn, b["x"], b["y"], b["in"] if b["feedthrough"] else None)
-            for b in (self.blocks[i] for i in self.order)
-        ]
-        self._upd_plan = [
-            (b["sys"].updfcn, b["x"], b["in"]) for b in self.blocks if b["sys"].nstates
-        ]
+        # blocks the state derivative depends on: dynamic blocks and, transitively, the
+        # sources of their inputs; the others (e.g. a force read-out nobody consumes)
+        # are evaluated for the recorded outputs only
+        needed: set[int] = set()
+        stack = [i for i, s in enumerate(subs) if s.nstates]
+        while stack:
+            i = stack.pop()
+            if i not in needed:
+                needed.add(i)
+                stack.extend(deps[i])
+        self.rhs_order = [i for i in self.order if i in needed]
+        # one plan in schedule order: (outfcn, updfcn or None, state slice, output slice,
+        # inputs); inputs are a slice of the output vector where they are contiguous
+        def plan(order):
+            return [
+                (b["sys"].outfcn, b["sys"].updfcn if b["sys"].nstates else None, b["x"],
+                 b["y"], self._gather(b["in"]) if b["feedthrough"] or b["sys"].nstates
+                 else None)
+                for b in (self.blocks[i] for i in order)
+            ]
+
+        self._plan = plan(self.order)
+        self._feed = [self.blocks[i]["feedthrough"] for i in self.order]
+        self._rhs_plan = plan(self.rhs_order)
+        self._rhs_feed = [self.blocks[i]["feedthrough"] for i in self.rhs_order]
+        self._y = np.empty(self.n_outputs)
         self._no_input = np.zeros(0)
         self.nfev = 0
+
+    @staticmethod
+    def _gather(idx: np.ndarray):
+        """A slice when the indices are one contiguous run, else the index array."""
+        if idx.size and np.all(np.diff(idx) == 1):
+            return slice(int(idx[0]), int(idx[-1]) + 1)
+        return idx
 
     def _schedule(self, deps: list[set[int]]) -> list[int]:
         """Order: blocks without feedthrough first, then feedthrough blocks after their sources."""
@@ -107,18 +133,31 @@ class CompiledDiagram:
         y = np.empty(self.n_outputs)
         P = self.params
         no_input = self._no_input
-        for outfcn, xs, ys, idx in self._out_plan:
-            y[ys] = outfcn(t, x[xs], no_input if idx is None else y[idx], P)
+        for (outfcn, _, xs, ys, idx), ft in zip(self._plan, self._feed, strict=True):
+            y[ys] = outfcn(t, x[xs], y[idx] if ft else no_input, P)
         return y
 
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
-        """State derivative of the interconnected system."""
+        """State derivative of the interconnected system.
+
+        Each block's state view is made once and passed to both its output and
+        update function (blocks may memoize on it, see :class:`blocks.plant.PlantCore`).
+        Update functions run after all outputs are known.
+        """
         self.nfev += 1
-        y = self.outputs(t, x)
-        dx = np.empty_like(x)
+        y = self._y
         P = self.params
-        for updfcn, xs, idx in self._upd_plan:
-            dx[xs] = updfcn(t, x[xs], y[idx], P)
+        no_input = self._no_input
+        pending = []
+        for (outfcn, updfcn, xs, ys, idx), ft in zip(self._rhs_plan, self._rhs_feed,
+                                                     strict=True):
+            xv = x[xs]
+            y[ys] = outfcn(t, xv, y[idx] if ft else no_input, P)
+            if updfcn is not None:
+                pending.append((updfcn, xv, xs, idx))
+        dx = np.empty_like(x)
+        for updfcn, xv, xs, idx in pending:
+            dx[xs] = updfcn(t, xv, y[idx], P)
         return dx
 
     def signal_index(self) -> dict[str, np.ndarray]:

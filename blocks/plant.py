@@ -30,18 +30,24 @@ from .signals import block, solve, vec
 
 
 class PlantCore:
-    """The plant's numerics, shared by its update and output functions (memoized on x)."""
+    """The plant's numerics, shared by its update and output functions.
+
+    The terms are memoized on the identity of the state array (and alpha, beta):
+    the compiled diagram (:mod:`blocks.evaluate`) hands the output and the update
+    function the same array object within one right-hand-side call, so the model
+    is evaluated once per call; any other caller simply recomputes.
+    """
 
     def __init__(self, model: NumericModel):
         self.fn = model.fn.plant
         self.p = model.p
         self.k = len(model.inputs.constraint)
-        self._key: bytes | None = None
+        self._x: np.ndarray | None = None
+        self._ab: tuple[float, float] = (np.nan, np.nan)
         self._terms: tuple = ()
 
     def terms(self, x: np.ndarray, alpha: float, beta: float):
-        key = x.tobytes() + np.array([alpha, beta]).tobytes()
-        if key == self._key:
+        if x is self._x and self._ab == (alpha, beta):
             return self._terms
         k = self.k
         q, dw = x[:7], x[7:11]
@@ -53,7 +59,7 @@ class PlantCore:
         lam_free = solve(S, Jw @ Mn - stab)
         lam_gain = -solve(S, Jw @ MB)
         self._terms = (T, MJ, MB, Mn, phi, lam_free, lam_gain)
-        self._key = key
+        self._x, self._ab = x, (alpha, beta)
         return self._terms
 
     def derivative(self, x, u, alpha, beta):

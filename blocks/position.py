@@ -20,7 +20,7 @@ import numpy as np
 
 from derivation import NumericModel
 
-from .signals import block, vec
+from .signals import block, index, vec
 
 
 def position_controller(model: NumericModel, Kp, Kd, Lambda, *, adaptive: bool = False,
@@ -34,12 +34,12 @@ def position_controller(model: NumericModel, Kp, Kd, Lambda, *, adaptive: bool =
     """
     fn_w, fn_pos = model.fn.zeta, model.fn.position
     p = model.p
-    free = np.array(model.free_w)
+    free = index(model.free_w)
     a_true = model.theta_vector()
     na = len(a_true)
     # input channels acting on unconstrained coordinates: u = (u_m, u_r) lines up with
     # w = (xi_1, q_r), so channel i drives w_i
-    channels = np.array([c for c in range(4) if c not in model.constrained_w])
+    channels = index([c for c in range(4) if c not in model.constrained_w])
 
     def outfcn(t, x, u, params):
         q, dw = u[:7], u[7:11]

@@ -17,7 +17,7 @@ import numpy as np
 
 from derivation import NumericModel
 
-from .signals import block, vec
+from .signals import block, index, solve, vec
 
 
 class ReferenceCore:
@@ -27,13 +27,13 @@ class ReferenceCore:
         self.model = model
         self.tangent = model.fn.tangent
         self.p = model.p
-        self.free = model.free_w
-        self.cons = model.constrained_w
-        self.cons_q = model.constrained_q
+        self.free = index(model.free_w)
+        self.cons = index(model.constrained_w)
+        self.cons_q = index(model.constrained_q)
         self.q = model.initial_state()  # q_2r on the constraint
         # zeta components that are manipulator coordinates (w index i >= 2 is q index i + 3)
-        self.zeta_r = np.array([j for j, i in enumerate(self.free) if i >= 2], dtype=int)
-        self.q_r_free = np.array([i + 3 for i in self.free if i >= 2], dtype=int)
+        self.zeta_r = index([j for j, i in enumerate(model.free_w) if i >= 2])
+        self.q_r_free = index([i + 3 for i in model.free_w if i >= 2])
         self.zero4 = np.zeros(4)
 
     def evaluate(self, t, offset, amplitude, frequency, phase, lambda_d):
@@ -46,9 +46,9 @@ class ReferenceCore:
         q[self.q_r_free] = z[self.zeta_r]
         for _ in range(20):
             phi, dphi, L, _ = self.tangent(q, self.zero4, self.p)
-            if np.max(np.abs(phi)) < 1e-13:
+            if np.abs(phi).max() < 1e-13:
                 break
-            q[self.cons_q] -= np.linalg.solve(dphi, phi)
+            q[self.cons_q] -= solve(dphi, phi)
         else:
             raise RuntimeError("reference: the desired zeta_d leaves the constraint's reach")
         w = np.empty(4)

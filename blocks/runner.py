@@ -47,6 +47,9 @@ class RunResult:
     status: str = "completed"
     message: str = ""
     extra: dict = field(default_factory=dict)
+    #: names and true values of the estimated parameters (adaptive case)
+    unknowns: list = field(default_factory=list)
+    a_true: list = field(default_factory=list)
 
 
 class Tracer:
@@ -216,7 +219,17 @@ def simulate(
     if recorder is not None:
         recorder.finish(summary)
     return RunResult(case=case, t=t, signals=signals, summary=summary, status=status,
-                     message=message, extra=extra)
+                     message=message, extra=extra, unknowns=list(scenario.unknowns),
+                     a_true=[float(v) for v in diagram.a_true])
+
+
+def desired_path(scenario: Scenario, n: int = 1000) -> np.ndarray:
+    """The desired xi_1 path over the horizon, (n, 2)."""
+    ref = scenario.reference
+    t = np.linspace(0.0, scenario.horizon, n)[:, None]
+    z = np.asarray(ref.offset) + np.asarray(ref.amplitude) * np.sin(
+        np.asarray(ref.frequency) * t + np.asarray(ref.phase))
+    return z[:, :2]
 
 
 def simulate_both(scenario: Scenario, cases=("nonadaptive", "adaptive"), **kwargs):
@@ -224,4 +237,5 @@ def simulate_both(scenario: Scenario, cases=("nonadaptive", "adaptive"), **kwarg
     return {case: simulate(scenario, case, **kwargs) for case in cases}
 
 
-__all__ = ["RunResult", "SOLVERS", "Tracer", "build_diagram", "simulate", "simulate_both"]
+__all__ = ["RunResult", "SOLVERS", "Tracer", "build_diagram", "desired_path", "simulate",
+           "simulate_both"]

@@ -574,7 +574,8 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", source_text: str =
     scenario = Scenario(
         name=name, params=params, gains=gains, reference=reference,
         constraint=constraint, constrained=constrained, alpha=alpha, beta=beta,
-        q0=q0, dq0=dq0, on_constraint=on_constraint, unknowns=unknowns, a_hat0_ratio=ratio, projection=projection,
+        q0=q0, dq0=dq0, on_constraint=on_constraint, unknowns=unknowns,
+        a_hat0_ratio=ratio, projection=projection,
         force_loop=force_loop, sensor_tau=sensor_tau, horizon=horizon, rtol=rtol,
         atol=atol, method=method, segments=segments, output_dt=output_dt,
         source_text=source_text,

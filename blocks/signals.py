@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import numpy as np
 import control as ct
+import numpy as np
 
 
 def vec(name: str, n: int) -> list[str]:
@@ -42,6 +42,14 @@ def as_matrix(value, n: int) -> np.ndarray:
         return float(arr) * np.eye(n)
     if arr.ndim == 1:
         return np.diag(arr)
+    return arr
+
+
+def index(idx) -> slice | np.ndarray:
+    """A slice for a contiguous run of indices (a view, cheaper than fancy indexing)."""
+    arr = np.asarray(idx, dtype=int)
+    if arr.size and np.all(np.diff(arr) == 1):
+        return slice(int(arr[0]), int(arr[-1]) + 1)
     return arr
 
 

@@ -37,7 +37,12 @@ def auxiliary_basis(
 def decoupling_matrix(h: sp.Matrix, q_m: sp.Matrix, G: sp.Matrix) -> tuple[sp.Matrix, sp.Matrix]:
     """R of (12): xi1_dot = (dh/dq_m) G eta = R^-1 eta.  Returns (R, R^-1)."""
     Rinv = sp.simplify(h.jacobian(q_m) * G)
-    R = sp.simplify(Rinv.inv())
+    # adjugate / determinant: each entry stays a polynomial in sin, cos over det,
+    # with no removable 0/0 that a simplified general inverse can leave behind
+    det = sp.trigsimp(sp.simplify(Rinv.det()))
+    if det == 0:
+        raise ValueError("the linearizing output is singular: det(dh/dq_m G) = 0")
+    R = (Rinv.adjugate() / det).applyfunc(sp.simplify)
     return R, Rinv
 
 

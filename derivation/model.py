@@ -15,7 +15,6 @@ import sympy as sp
 from . import constraints, lagrange, reduction, regressor, robot
 from .parameters import ModelInputs
 
-
 #: symbols for the velocity in linearizing coordinates w_dot = (xi1_dot, q_r_dot)
 dw = sp.Matrix(sp.symbols("dxi1 dxi2 dq1 dq2", real=True))
 #: reference velocity and acceleration of zeta (25)
@@ -53,7 +52,8 @@ class SymbolicModel:
         extra = self.phi.free_symbols - allowed
         if extra:
             names = ", ".join(sorted(s.name for s in extra))
-            raise ValueError(f"constraint: phi(q_r) may use q1, q2 and parameters only, not {names}")
+            raise ValueError(
+                f"constraint: phi(q_r) may use q1, q2 and parameters only, not {names}")
         rnames = [s.name for s in self.q_r]
         bad = [c for c in self.inputs.constrained if c not in rnames]
         if bad or len(self.inputs.constrained) != len(self.phi):

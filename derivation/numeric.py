@@ -5,14 +5,20 @@ Importing this module does not import SymPy; only a cache miss does.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from types import ModuleType
 
 import numpy as np
 
 from . import codegen
-from .parameters import LUMPED_NAMES, PARAM_NAMES, VECTOR_NAMES, ModelInputs, lumped, validate_params
+from .parameters import (
+    LUMPED_NAMES,
+    PARAM_NAMES,
+    VECTOR_NAMES,
+    ModelInputs,
+    lumped,
+    validate_params,
+)
 
 _MODULES: dict[str, ModuleType] = {}
 
@@ -126,7 +132,7 @@ class NumericModel:
 
     def Z(self, q) -> np.ndarray:
         """Z = (J M1^-1 J^T)^-1 J M1^-1 of (23) (k x 4)."""
-        M1, Jw, _ = self.fn.force(q, self.p)
+        M1, Jw = self.fn.force(q, self.p)[:2]
         X = np.linalg.solve(M1, Jw.T)  # M1^-1 J^T
         return np.linalg.solve(Jw @ X, X.T)
 

@@ -1,0 +1,176 @@
+"""Benchmark: what the block structure costs, measured side by side in one run.
+
+Times the paper's 20 s adaptive scenario through
+  (a) the project's default simulation path of the interconnected diagram
+      (blocks.runner.simulate: the compiled diagram evaluation + the solver),
+  (b) plain control.input_output_response on the same diagram,
+  (c) one fused right-hand side written directly from the same generated
+      functions, handed to scipy.integrate.solve_ivp,
+all with the same solver, tolerances and output grid, and prints right-hand-side
+evaluations, microseconds per evaluation, wall times and the ratios a/c and b/c.
+
+    python benchmarks/diagram_speed.py [--case adaptive|nonadaptive] [--skip-b]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import control as ct
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from blocks.diagram import build_diagram
+from blocks.runner import simulate
+from blocks.scenario import paper_scenario
+from blocks.signals import as_matrix
+
+
+def fused_rhs(scenario, diagram):
+    """The whole closed loop as one function: same generated functions, same math."""
+    m = diagram.model
+    fn, p = m.fn, m.p
+    g = scenario.gains
+    Kp, Kd, Lam = as_matrix(g.Kp, 3), as_matrix(g.Kd, 3), as_matrix(g.Lambda, 3)
+    Kf, K0, K1 = as_matrix(g.Kf, 1), as_matrix(g.K0, 4), as_matrix(g.K1, 4)
+    Gamma = as_matrix(g.Gamma, 1)
+    lamd = np.atleast_1d(np.asarray(g.lambda_d, float))
+    alpha, beta = scenario.alpha, scenario.beta
+    ref = scenario.reference
+    off, amp, freq, ph = (np.asarray(v, float) for v in
+                          (ref.offset, ref.amplitude, ref.frequency, ref.phase))
+    adaptive = diagram.case == "adaptive"
+    a_true = diagram.a_true
+    unknown = np.array(m.unknown_index)
+    qref = m.initial_state()
+    zero4 = np.zeros(4)
+    counter = [0]
+
+    def rhs(t, x):
+        counter[0] += 1
+        q, dw = x[:7], x[7:11]
+        a_hat = x[11:12] if adaptive else a_true
+        # reference (50), w_d on the constraint (Newton, warm-started)
+        arg = freq * t + ph
+        sn, cs = np.sin(arg), np.cos(arg)
+        zd, dzd, ddzd = off + amp * sn, amp * freq * cs, -amp * freq * freq * sn
+        qref[5] = zd[2]
+        for _ in range(20):
+            phi_d, dphi, L, _ = fn.tangent(qref, zero4, p)
+            if abs(phi_d[0]) < 1e-13:
+                break
+            qref[6] -= phi_d[0] / dphi[0, 0]
+        wd = np.array([zd[0], zd[1], zd[2], qref[6]])
+        dwd = L @ dzd
+        ddwd = L @ ddzd + fn.tangent(qref, dwd, p)[3] @ dzd
+        # plant terms (13), (22)-(23) with stabilization
+        T, M1, n1, B1, phi, Jw, Jd = fn.plant(q, dw, p)
+        X = np.linalg.solve(M1, np.column_stack((Jw.T, B1, n1)))
+        MJ, MB, Mn = X[:, :1], X[:, 1:5], X[:, 5]
+        S = (Jw @ MJ)[0, 0]
+        stab = Jd + 2.0 * alpha * (Jw @ dw) + beta * beta * phi
+        lam_free = (Jw @ Mn - stab) / S
+        lam_gain = -(Jw @ MB) / S
+        # position controller (25)/(35)
+        w = fn.zeta(q, p)[0]
+        e = w[:3] - zd
+        de = dw[:3] - dzd
+        dzr, ddzr = dzd - Lam @ e, ddzd - Lam @ de
+        s = de + Lam @ e
+        known, Y, LtB1 = fn.position(q, dw, dzr, ddzr, p)
+        tau = known + Y @ a_hat - Kd @ s - Kp @ e
+        up = np.zeros(4)
+        up[:3] = np.linalg.solve(LtB1[:, :3], tau)
+        # force controller (26), exact loop
+        pc = p
+        if adaptive:
+            pc = p.copy()
+            pc[unknown] = a_hat
+        M1c, Jwc, BJ, wc = fn.force(q, pc)
+        try:
+            ZM1 = Jwc / (Jwc @ np.linalg.solve(M1c, Jwc.T))[0, 0]
+        except np.linalg.LinAlgError:
+            ZM1 = np.linalg.pinv(Jwc @ np.linalg.pinv(M1c) @ Jwc.T) @ Jwc
+        v = ZM1 @ (ddwd - K1 @ (dw - dwd) - K0 @ (wc - wd))
+        Sf = -lam_gain @ BJ
+        lam_p = lam_free + lam_gain @ up
+        uf = (v + lamd - Kf @ (lam_p - lamd)) / (1.0 + (Kf @ Sf)[0, 0])
+        # allocation (24)
+        u = up - fn.allocation(q, p)[0] @ uf
+        lam = lam_free + lam_gain @ u
+        ddw = MB @ u + MJ @ lam - Mn
+        dx = np.concatenate((T @ dw, ddw))
+        if adaptive:
+            dx = np.concatenate((dx, -Gamma @ (Y.T @ s)))
+        return dx
+
+    return rhs, counter
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--case", default="adaptive", choices=("adaptive", "nonadaptive"))
+    ap.add_argument("--skip-b", action="store_true", help="skip plain input_output_response")
+    args = ap.parse_args()
+    sc = paper_scenario()
+    grid = np.arange(0.0, sc.horizon + 0.5 * sc.output_dt, sc.output_dt)
+    rows = {}
+
+    # (a) the project's default path (no recording, no progress bar)
+    t0 = time.perf_counter()
+    run = simulate(sc, args.case, progress=False)
+    wall_total = time.perf_counter() - t0
+    rows["a"] = ("default path (blocks.runner.simulate)", run.extra["rhs_evaluations"],
+                 run.extra["integration_wall_s"], wall_total)
+    x_a = None
+    diagram = build_diagram(sc, args.case)
+
+    # (c) fused right-hand side
+    rhs, counter = fused_rhs(sc, diagram)
+    t0 = time.perf_counter()
+    sol = solve_ivp(rhs, (0.0, sc.horizon), diagram.x0, method=sc.method, t_eval=grid,
+                    rtol=sc.rtol, atol=sc.atol)
+    wall_c = time.perf_counter() - t0
+    rows["c"] = ("fused RHS + solve_ivp", counter[0], wall_c, wall_c)
+    x_c = sol.y[:, -1]
+
+    # (b) plain python-control
+    if not args.skip_b:
+        t0 = time.perf_counter()
+        resp = ct.input_output_response(
+            diagram.system, grid, 0.0, diagram.x0, solve_ivp_method=sc.method,
+            solve_ivp_kwargs={"rtol": sc.rtol, "atol": sc.atol}, return_x=True)
+        wall_b = time.perf_counter() - t0
+        rows["b"] = ("control.input_output_response", resp.nfev if hasattr(resp, "nfev")
+                     else -1, wall_b, wall_b)
+        x_b = resp.states[:, -1]
+    else:
+        x_b = None
+
+    # equivalence of the trajectories
+    x_a = np.concatenate([run.signals["q"][-1], run.signals["dw"][-1],
+                          run.signals["a_hat"][-1]])
+    print(f"20 s {args.case} scenario, solver {sc.method}, rtol {sc.rtol:g}, atol {sc.atol:g}, "
+          f"{len(grid)} output points")
+    print(f"{'path':42s} {'RHS evals':>10s} {'us/eval':>9s} {'integration s':>14s} "
+          f"{'total s':>9s}")
+    for key in ("a", "b", "c"):
+        if key not in rows:
+            continue
+        label, nfev, integ, total = rows[key]
+        per = 1e6 * integ / nfev if nfev > 0 else float("nan")
+        print(f"({key}) {label:38s} {nfev:10d} {per:9.1f} {integ:14.3f} {total:9.3f}")
+    a_int, c_int = rows["a"][2], rows["c"][2]
+    print(f"ratio a/c (integration) = {a_int / c_int:.3f}   "
+          f"(target <= 1.2; a's total incl. tracing {rows['a'][3] / c_int:.3f})")
+    if "b" in rows:
+        print(f"ratio b/c               = {rows['b'][2] / c_int:.3f}")
+    print(f"final-state difference |x_a - x_c|_inf = {np.max(np.abs(x_a - x_c)):.2e}"
+          + (f", |x_b - x_c|_inf = {np.max(np.abs(x_b - x_c)):.2e}" if x_b is not None else ""))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,288 @@
+"""The identities the paper relies on hold for the derived model, and each check
+rejects a model with the matrix it checks corrupted (verification.identities)."""
+
+from __future__ import annotations
+
+import pytest
+import sympy as sp
+
+from verification import identities as ids
+
+
+@pytest.fixture(scope="module")
+def M():
+    return ids.default_model()
+
+
+def flipped(matrix: sp.MatrixBase, i: int, j: int) -> sp.Matrix:
+    """A copy with the sign of entry (i, j) flipped (which must not be zero)."""
+    out = sp.Matrix(matrix)
+    assert sp.expand(out[i, j]) != 0, "flip a non-zero entry"
+    out[i, j] = -out[i, j]
+    return out
+
+
+def assert_holds(result: ids.CheckResult) -> None:
+    assert isinstance(result, ids.CheckResult)
+    assert result.holds, result.detail
+    if result.method == "symbolic":
+        assert result.residual == 0.0 and result.samples == 0
+    else:
+        assert result.method == "numeric" and result.samples > 0
+
+
+def assert_fails(result: ids.CheckResult) -> None:
+    assert not result.holds, result.detail
+
+
+# --------------------------------------------------------------- generalized coordinates
+def test_inertia_matrix_is_symmetric(M):
+    result = ids.check_Q_symmetric(M)
+    assert_holds(result)
+    assert result.method == "symbolic" and result.equation == "(1)"
+
+
+def test_symmetry_check_rejects_Q_with_one_entry_flipped(M):
+    assert_fails(ids.check_Q_symmetric(ids.corrupted(M, Q=flipped(M.Q, 0, 2))))
+
+
+def test_Q_is_only_semidefinite_in_the_wheel_coordinates(M):
+    result = ids.check_Q_semidefinite(M)
+    assert_holds(result)
+    assert "SEMI-definite" in result.detail
+    assert "span(phi_l, phi_r)" in result.detail
+
+
+def test_semidefinite_check_rejects_Q_with_a_negative_diagonal_entry(M):
+    assert_fails(ids.check_Q_semidefinite(ids.corrupted(M, Q=flipped(M.Q, 0, 0))))
+
+
+def test_semidefinite_check_rejects_wheels_that_have_inertia(M):
+    from derivation.robot import mc, r
+
+    Q = sp.Matrix(M.Q)
+    Q[4, 4] = mc * r**2 / 50  # phi_r no longer massless: null space is only phi_l
+    result = ids.check_Q_semidefinite(ids.corrupted(M, Q=Q))
+    assert_fails(result)
+    assert "found span(phi_l)" in result.detail
+
+
+def test_equations_of_motion_are_the_euler_lagrange_equations_of_T_minus_V(M):
+    result = ids.check_euler_lagrange(M)
+    assert_holds(result)
+    assert result.method == "symbolic"
+
+
+def test_euler_lagrange_check_rejects_C_transposed_which_skew_and_power_accept(M):
+    # C^T also makes Q_dot - 2C^T skew (C + C^T = Q_dot) and dq^T C^T dq = dq^T C dq,
+    # so only the equations of motion themselves see the error.
+    bad = ids.corrupted(M, C=M.C.T)
+    assert ids.check_Q_skew(bad).holds
+    assert ids.check_power_balance(bad).holds
+    assert_fails(ids.check_euler_lagrange(bad))
+
+
+def test_inertia_is_skew_compatible_with_the_christoffel_C(M):
+    result = ids.check_Q_skew(M)
+    assert_holds(result)
+    assert result.method == "symbolic"
+
+
+def test_skew_check_rejects_C_with_a_flipped_sign(M):
+    result = ids.check_Q_skew(ids.corrupted(M, C=flipped(M.C, 0, 2)))
+    assert_fails(result)
+    assert result.method == "numeric" and result.residual > 1e-3
+
+
+def test_energy_rate_equals_the_power_of_the_generalized_forces(M):
+    result = ids.check_power_balance(M)
+    assert_holds(result)
+    assert result.method == "symbolic"
+
+
+def test_power_balance_check_rejects_a_model_without_gravity(M):
+    assert_fails(ids.check_power_balance(ids.corrupted(M, D=sp.zeros(*M.D.shape))))
+
+
+def test_power_balance_check_rejects_a_scaled_kinetic_energy(M):
+    assert_fails(ids.check_power_balance(ids.corrupted(M, kinetic=2 * M.kinetic)))
+
+
+# --------------------------------------------------------------- nonholonomic platform
+def test_G_spans_the_kernel_of_the_pfaffian_matrix(M):
+    result = ids.check_AG_zero(M)
+    assert_holds(result)
+    assert result.method == "symbolic"
+
+
+def test_kernel_check_rejects_G_with_a_flipped_yaw_rate(M):
+    result = ids.check_AG_zero(ids.corrupted(M, G=flipped(M.G, 2, 0)))
+    assert_fails(result)
+    assert "not zero" in result.detail
+
+
+def test_platform_inertia_in_auxiliary_velocities_is_positive_definite(M):
+    assert_holds(ids.check_platform_inertia_definite(M))
+
+
+def test_platform_inertia_check_rejects_a_rank_deficient_G(M):
+    G = sp.Matrix(M.G)
+    G[:, 1] = G[:, 0]
+    assert_fails(ids.check_platform_inertia_definite(ids.corrupted(M, G=G)))
+
+
+def test_R_inverts_the_decoupling_matrix(M):
+    result = ids.check_dhGR_identity(M)
+    assert_holds(result)
+    assert result.method == "symbolic"
+
+
+def test_decoupling_check_rejects_R_transposed(M):
+    assert_fails(ids.check_dhGR_identity(ids.corrupted(M, R=M.R.T)))
+
+
+# --------------------------------------------------------------- linearizing coordinates
+def test_inertia_in_linearizing_coordinates_is_positive_definite(M):
+    assert_holds(ids.check_M1_definite(M))
+
+
+def test_M1_definiteness_check_rejects_a_flipped_diagonal_entry(M):
+    assert_fails(ids.check_M1_definite(ids.corrupted(M, M1=flipped(M.M1, 3, 3))))
+
+
+def test_linearized_inertia_is_skew_compatible_with_C1(M):
+    result = ids.check_M1_skew(M)
+    assert_holds(result)
+    assert result.method == "symbolic"
+
+
+def test_M1_skew_check_rejects_C1_without_the_T_dot_term(M):
+    # C1 = T^T (C T + Q T_dot); dropping Q T_dot (the G_dot, R_dot terms of (14)) breaks it
+    qdot = M.T * M.dw
+    Cw = M.C.xreplace(dict(zip(M.dq, qdot, strict=True)))
+    C1_bad = (M.T.T * Cw * M.T).applyfunc(sp.expand)
+    assert_fails(ids.check_M1_skew(ids.corrupted(M, C1=C1_bad)))
+
+
+# --------------------------------------------------------------- constrained dynamics
+def test_tangent_basis_annihilates_the_constraint_jacobian(M):
+    result = ids.check_tangent_orthogonal(M)
+    assert_holds(result)
+    assert result.method == "symbolic"
+
+
+def test_tangent_check_rejects_L_that_moves_the_constrained_joint(M):
+    L = sp.Matrix(M.L)
+    L[3, 2] = 1
+    assert_fails(ids.check_tangent_orthogonal(ids.corrupted(M, L=L)))
+
+
+def test_reduced_inertia_is_positive_definite(M):
+    assert_holds(ids.check_ML_definite(M))
+
+
+def test_ML_definiteness_check_rejects_a_flipped_diagonal_entry(M):
+    assert_fails(ids.check_ML_definite(ids.corrupted(M, ML=flipped(M.ML, 2, 2))))
+
+
+def test_reduced_inertia_is_skew_compatible_with_CL(M):
+    result = ids.check_ML_skew(M)
+    assert_holds(result)
+    assert result.method == "symbolic"
+
+
+def test_ML_skew_check_rejects_CL_with_a_flipped_sign(M):
+    CL = sp.Matrix(M.CL)
+    i, j = next((i, j) for i in range(3) for j in range(3) if sp.expand(CL[i, j]) != 0)
+    assert_fails(ids.check_ML_skew(ids.corrupted(M, CL=flipped(CL, i, j))))
+
+
+def test_ML_skew_check_rejects_a_doubled_CL(M):
+    assert_fails(ids.check_ML_skew(ids.corrupted(M, CL=2 * M.CL)))
+
+
+def test_Z_is_a_left_inverse_of_the_constraint_jacobian_transpose(M):
+    assert_holds(ids.check_Z_inverse(M))
+
+
+def test_Z_check_rejects_Z_without_its_normalizing_inverse(M):
+    # Z = J_w instead of (J_w M1^-1 J_w^T)^-1 J_w M1^-1
+    assert_fails(ids.check_Z_inverse(ids.corrupted(M, Z=M.Jw)))
+
+
+def test_Z_is_the_inertia_weighted_inverse_that_annihilates_tangent_motion(M):
+    assert_holds(ids.check_Z_annihilates_tangent(M))
+
+
+def test_Z_check_rejects_the_unweighted_pseudo_inverse(M):
+    # (J_w J_w^T)^-1 J_w is also a left inverse of J_w^T, but not the Z of (23)
+    Z = (M.Jw.T * (M.Jw * M.Jw.T).inv()).T
+    bad = ids.corrupted(M, Z=Z)
+    assert ids.check_Z_inverse(bad).holds
+    assert_fails(ids.check_Z_annihilates_tangent(bad))
+
+
+# --------------------------------------------------------------- regressor (35)
+def test_reduced_model_is_linear_in_the_unknown_parameter(M):
+    result = ids.check_regressor(M)
+    assert_holds(result)
+    assert result.method == "symbolic"
+
+
+def test_regressor_check_rejects_a_scaled_regressor(M):
+    assert_fails(ids.check_regressor(ids.corrupted(M, Y=2 * M.Y)))
+
+
+def test_regressor_check_rejects_a_known_part_that_hides_the_unknown(M):
+    bad = ids.corrupted(M, known=M.tau_reduced, Y=sp.zeros(*M.Y.shape))
+    result = ids.check_regressor(bad)
+    assert_fails(result)
+    assert "depend on the unknowns b" in result.detail
+
+
+# --------------------------------------------------------------- the machinery
+def test_corrupted_copy_delegates_everything_else(M):
+    bad = ids.corrupted(M, Q=sp.zeros(7, 7))
+    assert bad.Q == sp.zeros(7, 7)
+    assert bad.C is M.C and bad.q is M.q
+    with pytest.raises(AttributeError):
+        bad.Q = M.Q
+
+
+def test_prove_zero_uses_the_pythagorean_identity_and_refutes_a_nonzero_entry():
+    x, y = sp.symbols("x y", real=True)
+    assert ids.prove_zero(sp.Matrix([sp.sin(x + y) ** 2 + sp.cos(x + y) ** 2 - 1]))[0] is True
+    assert ids.prove_zero(sp.Matrix([sp.sin(2 * x) - 2 * sp.sin(x) * sp.cos(x)]))[0] is True
+    assert ids.prove_zero(sp.Matrix([sp.sin(x) ** 2 - 1]))[0] is False
+
+
+def test_run_all_holds_on_the_derived_model_and_formats_a_table(M):
+    results = ids.run_all(M)
+    assert len(results) == len(ids.CHECKS)
+    assert ids.all_hold(results), ids.format_results(results)
+    table = ids.format_results(results)
+    assert table.splitlines()[0].split() == ["identity", "equation", "method", "residual",
+                                             "verdict"]
+    assert f"{len(results)} of {len(results)} identities hold" in table
+    assert "FAILS" not in table
+
+
+def test_all_hold_and_the_table_report_a_failing_check(M):
+    results = [ids.check_Q_symmetric(M), ids.check_Q_symmetric(
+        ids.corrupted(M, Q=flipped(M.Q, 0, 2)))]
+    assert not ids.all_hold(results)
+    assert "FAILS Q symmetric (1)" in ids.format_results(results)
+
+
+def test_command_line_exits_zero_when_all_hold(capsys):
+    assert ids.main(["--samples", "5"]) == 0
+    out = capsys.readouterr().out
+    assert "identities hold" in out
+
+
+def test_a_check_falls_back_to_sampling_when_the_proof_is_given_up(M, monkeypatch):
+    monkeypatch.setattr(ids, "MAX_OPS", 0)
+    result = ids.check_dhGR_identity(M)
+    assert_holds(result)
+    assert result.method == "numeric" and "given up" in result.detail
+    assert result.residual < 1e-9
