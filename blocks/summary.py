@@ -79,8 +79,9 @@ def format_summary(summaries: dict[str, dict]) -> str:
     for s in summaries.values():
         keys += [k for k in s if k not in keys]
     width = max(len(k) for k in keys) + 2
-    colw = max(14, *(len(c) + 2 for c in cases))
-    lines = ["".ljust(width) + "".join(c.rjust(colw) for c in cases)]
-    for k in keys:
-        lines.append(k.ljust(width) + "".join(_fmt(summaries[c].get(k)).rjust(colw) for c in cases))
+    cells = {c: [_fmt(summaries[c].get(k)) for k in keys] for c in cases}
+    colw = {c: max(14, len(c) + 2, *(len(v) + 2 for v in cells[c])) for c in cases}
+    lines = ["".ljust(width) + "".join(c.rjust(colw[c]) for c in cases)]
+    for i, k in enumerate(keys):
+        lines.append(k.ljust(width) + "".join(cells[c][i].rjust(colw[c]) for c in cases))
     return "\n".join(lines)
