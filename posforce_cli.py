@@ -106,7 +106,11 @@ def cmd_simulate(args) -> int:
         scenario.force_loop = args.loop
     cases = ("nonadaptive", "adaptive") if args.case == "both" else (args.case,)
     out = Path(args.out) if args.out else Path("logs")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # e.g. --out names an existing file: bad input, not a failure
+        raise UsageError(f"--out {out}: cannot create the directory "
+                         f"({exc.strerror or type(exc).__name__})") from None
 
     from blocks.runner import simulate
     from blocks.summary import format_summary

@@ -138,13 +138,20 @@ def main() -> int:
 
     # (b) plain python-control
     if not args.skip_b:
+        system = diagram.system
+        inner, calls = system._rhs, [0]
+
+        def counted(t, x, u):  # count python-control's right-hand-side evaluations
+            calls[0] += 1
+            return inner(t, x, u)
+
+        system._rhs = counted
         t0 = time.perf_counter()
         resp = ct.input_output_response(
             diagram.system, grid, 0.0, diagram.x0, solve_ivp_method=sc.method,
             solve_ivp_kwargs={"rtol": sc.rtol, "atol": sc.atol}, return_x=True)
         wall_b = time.perf_counter() - t0
-        rows["b"] = ("control.input_output_response", resp.nfev if hasattr(resp, "nfev")
-                     else -1, wall_b, wall_b)
+        rows["b"] = ("control.input_output_response", calls[0], wall_b, wall_b)
         x_b = resp.states[:, -1]
     else:
         x_b = None

@@ -21,6 +21,21 @@ def _plt():
     return plt
 
 
+def _finish(fig, axes, plt, path: Path, xlabel: str | None = "time t [s]",
+            legend_loc: str = "best") -> Path:
+    """Grid, legends, x label on the last axes; save and close."""
+    axes = list(np.atleast_1d(axes))
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=9, loc=legend_loc)
+    if xlabel:
+        axes[-1].set_xlabel(xlabel)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def _style(case: str) -> dict:
     return CASE_STYLE.get(case, {"color": "k", "ls": "-", "label": case})
 
@@ -40,13 +55,8 @@ def figure_path(runs: dict, out: Path, plt) -> Path:
     ax.set_ylabel(r"$\xi_{1,y}$ = y + e sin$\theta$  [m]")
     ax.set_title("Fig. 2: trajectory tracking of the mobile platform (guidance point)")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper right", fontsize=9)
-    path = out / "fig2_platform_path.png"
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _finish(fig, ax, plt, out / "fig2_platform_path.png", xlabel=None,
+                   legend_loc="lower left")
 
 
 def figure_platform_errors(runs: dict, out: Path, plt) -> Path:
@@ -58,15 +68,8 @@ def figure_platform_errors(runs: dict, out: Path, plt) -> Path:
             ax.plot(run.t, run.signals["e"][:, i], color=st["color"], ls=st["ls"],
                     label=st["label"])
         ax.set_ylabel(f"$e_{i + 1} = \\zeta_{i + 1} - \\zeta_{{{i + 1}d}}$  [m]")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=9)
-    axes[-1].set_xlabel("time t [s]")
     axes[0].set_title("Fig. 3: tracking errors of the platform")
-    path = out / "fig3_platform_errors.png"
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _finish(fig, axes, plt, out / "fig3_platform_errors.png")
 
 
 def figure_arm_and_force(runs: dict, out: Path, plt) -> Path:
@@ -89,16 +92,8 @@ def figure_arm_and_force(runs: dict, out: Path, plt) -> Path:
         hi = max(float(np.max(s)) for s in steady)
         pad = max(0.5, 0.5 * (hi - lo))
         axes[2].set_ylim(lo - pad, hi + pad)
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=9)
-    axes[-1].set_xlabel("time t [s]")
     axes[0].set_title("Fig. 4: tracking error of the unconstrained joint and force error")
-    path = out / "fig4_joint_and_force_errors.png"
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _finish(fig, axes, plt, out / "fig4_joint_and_force_errors.png")
 
 
 def figure_estimate(runs: dict, out: Path, plt) -> Path | None:
@@ -126,16 +121,9 @@ def figure_estimate(runs: dict, out: Path, plt) -> Path | None:
             pad = 0.25 * max(hi - lo, abs(hi))
             axes[1].set_ylim(lo - pad, hi + pad)
     axes[0].set_title("Fig. 5: parameter estimation in time (top: first second)")
-    axes[1].set_xlabel("time t [s]")
     for ax in axes:
         ax.set_ylabel("estimate (SI units; b in kg m$^2$)")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=9)
-    path = out / "fig5_parameter_estimate.png"
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _finish(fig, axes, plt, out / "fig5_parameter_estimate.png")
 
 
 def paper_figures(runs: dict, out: Path) -> list[Path]:

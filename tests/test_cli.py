@@ -1,0 +1,390 @@
+"""The ``posforce`` command end to end, in subprocesses (``python -m posforce_cli``).
+
+Bad input: one line on stderr, exit status 2, no traceback, nothing written.
+``simulate`` on a short scenario: JSON summary, recordings, figures, overwrite
+protection.  ``inspect`` reads back what ``simulate`` summarized; the recording
+round-trips the simulated signals.  A real run stopped by SIGINT exits 130 and
+keeps a readable recording.  ``verify --json`` lists the paper check.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rerun as rr
+
+from blocks.inspect import RecordingError, check_recording, read_recording
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = Path(__file__).resolve().parent / "data"
+SHORT = DATA / "short.toml"
+INTERRUPT = DATA / "interrupt.toml"
+CASES = ("nonadaptive", "adaptive")
+FIGURES = (
+    "fig2_platform_path.png",
+    "fig3_platform_errors.png",
+    "fig4_joint_and_force_errors.png",
+    "fig5_parameter_estimate.png",
+)
+#: summary rows that simulate and inspect must agree on
+SUMMARY_KEYS = (
+    ["t_end", "samples"]
+    + [f"{w}_abs_e{i}" for i in (1, 2, 3) for w in ("final", "peak")]
+    + ["final_e_lambda", "peak_abs_e_lambda", "final_abs_phi", "peak_abs_phi", "final_a_hat"]
+    + ["status", "integration_wall_s", "rhs_evaluations", "solver", "force_loop"]
+)
+
+
+def _env() -> dict[str, str]:
+    """The test's environment (POSFORCE_CACHE_DIR included), this tree first on the path."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [env.get("PYTHONPATH")])])
+    env["MPLBACKEND"] = "Agg"
+    env.pop("POSFORCE_DEBUG", None)
+    return env
+
+
+def posforce(*args, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "posforce_cli", *map(str, args)],
+        cwd=cwd, env=_env(), capture_output=True, text=True, timeout=timeout,
+    )
+
+
+def _one_line(stderr: str) -> str:
+    """The single line of stderr (fails on none, several, or a traceback)."""
+    assert "Traceback" not in stderr, stderr
+    lines = stderr.splitlines()
+    assert len(lines) == 1 and stderr.endswith("\n"), repr(stderr)
+    assert lines[0].strip(), repr(stderr)
+    return lines[0]
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _assert_summary_equal(got: dict, want: dict, keys=SUMMARY_KEYS) -> None:
+    for key in keys:
+        assert key in got and key in want, key
+        a, b = got[key], want[key]
+        if isinstance(b, float | int) and not isinstance(b, bool):
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=0, err_msg=key)
+        elif isinstance(b, list):
+            np.testing.assert_allclose(np.asarray(a, float), np.asarray(b, float), rtol=1e-9,
+                                       atol=0, err_msg=key)
+        else:
+            assert a == b, key
+
+
+# ------------------------------------------------------------------ bad input
+
+#: (id, scenario text or None for no file, extra arguments, words the message must hold)
+BAD_INPUT = [
+    ("toml-syntax", 'name = "paper\n[params]\n', [], ["TOML syntax error", "line 1"]),
+    ("unknown-key", "[params]\nmass = 3.0\n", [], ["unknown key", "mass"]),
+    ("unknown-table", "[solver]\nmethod = 'RK45'\n", [], ["unknown table", "solver"]),
+    ("wrong-type", '[params]\nm1 = "heavy"\n', [], ["m1", "'heavy'", "number"]),
+    ("wrong-type-int", "[simulation]\nsegments = 2.5\n", [], ["segments", "integer"]),
+    ("non-positive-mass", "[params]\nm1 = -3.0\n", [], ["m1 = -3.0", "positive"]),
+    ("zero-mass", "[params]\nmc = 0.0\n", [], ["mc = 0.0", "positive"]),
+    ("gain-not-pd", "[gains]\nKp = -1000\n", [], ["Kp = -1000", "positive definite"]),
+    ("gain-not-pd-matrix", "[gains]\nKd = [[100.0, 0, 0], [0, -1.0, 0], [0, 0, 100.0]]\n", [],
+     ["Kd", "positive definite"]),
+    ("unreachable", "[params]\nl1 = 1.2\nl2 = 1.0\n", [], ["phi", "cannot reach", "l1=1.2"]),
+    ("singular-e", "[params]\ne = 0\n", [], ["e = 0", "singular"]),
+    ("missing-file", None, [], ["missing.toml", "cannot read"]),
+    ("unknown-option", "", ["--bogus"], ["unrecognized arguments", "--bogus"]),
+    ("bad-choice", "", ["--case", "both-ways"], ["--case", "invalid choice"]),
+    ("out-is-a-file", "", ["--out", "scenario.toml"], ["--out", "scenario.toml"]),
+]
+
+
+@pytest.mark.parametrize(("text", "extra", "words"), [b[1:] for b in BAD_INPUT],
+                         ids=[b[0] for b in BAD_INPUT])
+def test_bad_input_is_one_line_and_exit_2(tmp_path, text, extra, words):
+    name = "missing.toml" if text is None else "scenario.toml"
+    if text is not None:
+        (tmp_path / name).write_text(text, encoding="utf-8")
+    before = sorted(p.name for p in tmp_path.iterdir())
+    out = "out" if "--out" not in extra else None
+    args = ["simulate", "--scenario", name] + (["--out", out] if out else []) + extra
+    proc = posforce(*args, cwd=tmp_path, timeout=120)
+    line = _one_line(proc.stderr)
+    assert proc.returncode == 2, (proc.returncode, proc.stderr)
+    for word in words:
+        assert word in line, (word, line)
+    assert proc.stdout == ""
+    # nothing written: no output directory, no recording, no figures
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_bad_top_level_usage_is_one_line_and_exit_2(tmp_path):
+    cases = (
+        (["verify", "--bogus"], "unrecognized arguments: --bogus"),
+        (["--bogus"], "error:"),  # argparse reports the missing command first
+        (["frobnicate"], "invalid choice"),
+        ([], "required"),
+        (["inspect"], "required: file"),
+    )
+    for args, word in cases:
+        proc = posforce(*args, cwd=tmp_path, timeout=60)
+        assert proc.returncode == 2, (args, proc.stderr)
+        assert word in _one_line(proc.stderr)
+
+
+def test_inspect_missing_file_is_one_line_and_exit_2(tmp_path):
+    proc = posforce("inspect", "nothere.rrd", "--json", cwd=tmp_path, timeout=60)
+    assert proc.returncode == 2
+    assert "no such file" in _one_line(proc.stderr)
+    assert proc.stdout == ""
+
+
+# ------------------------------------------------------------------ simulate
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory):
+    """``simulate --scenario short.toml --out out --json`` in a fresh directory."""
+    cwd = tmp_path_factory.mktemp("simulate")
+    shutil.copy(SHORT, cwd / "short.toml")
+    t0 = time.perf_counter()
+    proc = posforce("simulate", "--scenario", "short.toml", "--out", "out", "--json", cwd=cwd)
+    wall = time.perf_counter() - t0
+    assert proc.returncode == 0, proc.stderr
+    print(f"simulate (both cases, 2 s): {wall:.1f} s")
+    return cwd, proc, json.loads(proc.stdout)
+
+
+def test_simulate_json_summary(simulated):
+    cwd, proc, doc = simulated
+    assert "Traceback" not in proc.stderr
+    assert list(doc) == list(CASES)
+    for case in CASES:
+        s = doc[case]
+        for key in SUMMARY_KEYS + ["recording", "figures", "trace_wall_s", "record_wall_s",
+                                   "total_wall_s"]:
+            assert key in s, (case, key)
+        assert s["status"] == "completed"
+        assert s["t_end"] == 2.0 and s["samples"] == 201
+        assert isinstance(s["rhs_evaluations"], int) and s["rhs_evaluations"] > 0
+        assert isinstance(s["integration_wall_s"], float) and s["integration_wall_s"] > 0
+        assert s["integration_wall_s"] <= s["total_wall_s"]
+        assert s["solver"] == "LSODA" and s["force_loop"] == "exact"
+        assert s["recording"] == str(Path("out") / f"{case}.rrd")
+        assert all(np.isfinite(s[k]) for k in SUMMARY_KEYS if isinstance(s[k], float))
+        # the constraint holds along the run (Baumgarte-stabilized, started on it)
+        assert s["peak_abs_phi"] < 1e-8
+    assert doc["nonadaptive"]["final_a_hat"] is None
+    assert len(doc["adaptive"]["final_a_hat"]) == 1
+
+
+def test_simulate_writes_recordings_and_figures(simulated):
+    cwd, _, doc = simulated
+    out = cwd / "out"
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [f"{c}.rrd" for c in CASES] + list(FIGURES))
+    for case in CASES:
+        assert (out / f"{case}.rrd").stat().st_size > 0
+        assert doc[case]["figures"] == [str(Path("out") / f) for f in FIGURES]
+    for fig in FIGURES:
+        assert (out / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", fig
+
+
+def test_simulate_does_not_overwrite_without_force(simulated, tmp_path):
+    src, _, _ = simulated
+    shutil.copytree(src / "out", tmp_path / "out")
+    shutil.copy(SHORT, tmp_path / "short.toml")
+    first = tmp_path / "out" / "nonadaptive.rrd"
+    digest = _digest(first)
+    args = ("simulate", "--scenario", "short.toml", "--out", "out", "--case", "nonadaptive",
+            "--json", "--no-figures")
+
+    proc = posforce(*args, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    line = _one_line(proc.stderr)
+    assert "nonadaptive-1.rrd" in line and "--force" in line, line
+    doc = json.loads(proc.stdout)
+    assert doc["nonadaptive"]["recording"] == str(Path("out") / "nonadaptive-1.rrd")
+    assert _digest(first) == digest  # untouched
+    assert read_recording(tmp_path / "out" / "nonadaptive-1.rrd")[0].size == 201
+
+    proc = posforce(*args, "--force", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr and "exists" not in proc.stderr
+    doc = json.loads(proc.stdout)
+    assert doc["nonadaptive"]["recording"] == str(Path("out") / "nonadaptive.rrd")
+    assert _digest(first) != digest  # rewritten (a new recording id at least)
+    assert not (tmp_path / "out" / "nonadaptive-2.rrd").exists()
+    t, signals, meta = read_recording(first)
+    assert t.size == 201 and check_recording(t, signals, meta) == []
+
+
+# ------------------------------------------------------------------ inspect
+
+@pytest.mark.parametrize("case", CASES)
+def test_inspect_agrees_with_simulate(simulated, case):
+    cwd, _, sim = simulated
+    proc = posforce("inspect", f"out/{case}.rrd", "--json", cwd=cwd, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr
+    doc = json.loads(proc.stdout)
+    assert doc["ok"] is True and doc["problems"] == []
+    assert doc["case"] == case
+    assert doc["t_span"] == [0.0, 2.0]
+    assert doc["unknowns"] == (["b"] if case == "adaptive" else [])
+    _assert_summary_equal(doc["summary"], sim[case])
+    # the plain-text form too
+    text = posforce("inspect", f"out/{case}.rrd", cwd=cwd, timeout=120)
+    assert text.returncode == 0 and "checks: passed" in text.stdout
+
+
+@pytest.fixture(scope="module")
+def recorded_run(tmp_path_factory):
+    """An adaptive run simulated in this process and recorded, with its RunResult."""
+    from blocks.recording import open_recording
+    from blocks.runner import simulate
+    from blocks.scenario import load_scenario
+    from posforce_cli import _static
+
+    was_strict = rr.strict_mode()
+    rr.set_strict_mode(True)
+    try:
+        # 1 s in 3 segments: segment bounds fall between output samples
+        scenario = replace(load_scenario(SHORT), horizon=1.0, segments=3)
+        path = tmp_path_factory.mktemp("roundtrip") / "adaptive.rrd"
+        recorder = open_recording(path, "adaptive", _static(scenario, "adaptive"),
+                                  notify=lambda message: None)
+        run = simulate(scenario, "adaptive", recorder=recorder, progress=False)
+        assert recorder.path == path and recorder.segments == 3
+        yield run, read_recording(path)
+    finally:
+        rr.set_strict_mode(was_strict)
+
+
+def test_recording_round_trips_the_simulated_signals(recorded_run):
+    run, (t, signals, meta) = recorded_run
+    assert run.status == "completed"
+    assert t.size == run.t.size == 101
+    np.testing.assert_allclose(t, run.t, rtol=0, atol=1e-9)  # integer nanoseconds
+    names = ["e", "lambda_h", "e_lambda", "phi", "u", "a_hat", "V"]
+    names += ["lambda_d", "u_f", "q", "dw", "zeta", "zeta_d", "u_p"]
+    for name in names:
+        assert signals[name].shape == run.signals[name].shape, name
+        np.testing.assert_allclose(signals[name], run.signals[name], rtol=1e-12, atol=0,
+                                   err_msg=name)
+    assert signals["a_hat"].shape == (t.size, 1)
+    assert meta["case"] == "adaptive" and meta["unknowns"] == ["b"]
+    assert meta["extra"]["status"] == "completed"
+    assert meta["extra"]["rhs_evaluations"] == run.summary["rhs_evaluations"]
+    assert meta["scenario"]["simulation"]["horizon"] == 1.0
+    assert check_recording(t, signals, meta) == []
+
+
+# ------------------------------------------------------------------ Ctrl-C
+
+def _catches_sigint(pid: int) -> bool | None:
+    """Whether the process has a SIGINT handler installed and does not ignore it (Linux)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return None
+    masks = dict(line.split(":\t", 1) for line in status.splitlines() if ":\t" in line)
+    bit = 1 << (signal.SIGINT - 1)
+    return not int(masks["SigIgn"], 16) & bit and bool(int(masks["SigCgt"], 16) & bit)
+
+
+#: restore SIGINT's default disposition, then exec the command (same pid): a process
+#: started in the background by a non-interactive shell inherits SIGINT *ignored*, and
+#: Python then installs no KeyboardInterrupt handler (no preexec_fn: the test process
+#: runs threads, e.g. rerun's)
+_DEFAULT_SIGINT = (
+    "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
+    "os.execv(sys.argv[1], sys.argv[1:])"
+)
+
+
+def test_sigint_stops_a_real_run_and_keeps_its_recording(tmp_path):
+    shutil.copy(INTERRUPT, tmp_path / "interrupt.toml")
+    path = tmp_path / "out" / "adaptive.rrd"
+    argv = [sys.executable, "-m", "posforce_cli", "simulate", "--scenario", "interrupt.toml",
+            "--case", "adaptive", "--out", "out"]
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _DEFAULT_SIGINT, *argv],
+        cwd=tmp_path, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,  # its own session: the SIGINT below reaches it only
+    )
+    try:
+        deadline = time.monotonic() + 120
+        size, t_first = -1, None
+        while t_first is None:
+            assert proc.poll() is None, f"run ended before the SIGINT: {proc.communicate()}"
+            assert time.monotonic() < deadline, "no segment recorded in time"
+            if path.exists() and path.stat().st_size != size:
+                size = path.stat().st_size
+                try:  # a file still being written reads back, once its header is there
+                    t_seen = read_recording(path)[0]
+                except RecordingError:
+                    continue
+                if t_seen.size:
+                    t_first = float(t_seen[-1])
+            time.sleep(0.05)
+        caught = _catches_sigint(proc.pid)
+        assert caught in (True, None), "the run does not handle SIGINT"
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, (proc.returncode, stderr)
+    line = _one_line(stderr)
+    assert "interrupted" in line and "adaptive.rrd" in line, line
+    assert "KeyboardInterrupt" not in stderr
+    assert not list((tmp_path / "out").glob("*.png"))  # no figures of a partial run
+
+    t, signals, meta = read_recording(path)
+    print(f"SIGINT after the segment ending at t = {t_first:.2f} s; recorded up to {t[-1]:.2f} s")
+    horizon = 20.0
+    assert t.size > 1 and 0.0 < t[-1] < horizon
+    assert t[-1] >= t_first  # what was on disk before the SIGINT is kept
+    assert t[0] == 0.0 and np.all(np.diff(t) > 0)
+    for name in ("e", "lambda_h", "e_lambda", "phi", "u", "a_hat", "V"):
+        assert signals[name].shape[0] == t.size, name
+        assert np.all(np.isfinite(signals[name])), name
+    assert meta["extra"]["status"] == "interrupted"
+    assert abs(meta["extra"]["t_end"] - t[-1]) < 1e-9
+    assert f"t = {t[-1]:.2f} s" in line
+    assert check_recording(t, signals, meta) == [
+        "run status: interrupted",
+        f"time ends at {t[-1]:.6g} s, not at the horizon {horizon:.6g} s",
+    ]
+
+
+# ------------------------------------------------------------------ verify
+
+def test_verify_json_lists_the_paper_check(tmp_path):
+    proc = posforce("verify", "--json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr
+    rows = json.loads(proc.stdout)
+    assert isinstance(rows, list) and rows
+    keys = {"equation", "entry", "printed", "derived", "verdict", "correction"}
+    for row in rows:
+        assert isinstance(row, dict) and set(row) == keys, row
+        assert row["verdict"] in ("agrees", "differs"), row
+    q11 = [row for row in rows if row["entry"] == "Q11"]
+    assert len(q11) == 1
+    assert q11[0]["verdict"] == "differs"
+    assert q11[0]["printed"] == "m1 + m2" and q11[0]["derived"] == "m1 + m2 + mc"
+    assert q11[0]["correction"]
