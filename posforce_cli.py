@@ -4,6 +4,7 @@
     posforce simulate [--case nonadaptive|adaptive|both] [--scenario FILE] [--json]
                       [--out DIR] [--force] [--spawn] [--connect [URL]] [--no-record]
                       [--no-figures] [--loop exact|sensor]
+    posforce theorems [--scenario FILE] [--out DIR] [--json]
     posforce inspect  FILE.rrd [--json]
     posforce snapshot FILE.rrd --time T -o FILE.png
 
@@ -151,6 +152,39 @@ def cmd_simulate(args) -> int:
     return code
 
 
+# ------------------------------------------------------------------ theorems
+def cmd_theorems(args) -> int:
+    from verification.report import run_theorems, theorem_figure
+
+    scenario = _load_scenario(args.scenario)
+    out = Path(args.out) if args.out else Path("logs")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--out {out}: cannot create the directory "
+                         f"({exc.strerror or type(exc).__name__})") from None
+    report = run_theorems(scenario)
+    path = theorem_figure(report, scenario, out / "theorems.png")
+    results = report["results"]
+    if args.json:
+        print(json.dumps([{"name": r.name, "equation": r.equation, "holds": bool(r.holds),
+                           "measured": r.measured, "detail": r.detail} for r in results],
+                         indent=1, default=float))
+    else:
+        for r in results:
+            print(r)
+        print()
+        print("K_f sweep (nonadaptive, steady = mean over the last period):")
+        print(report["sweep"].format_table())
+        print(f"figure: {path}")
+    # the paper's claim (34) is a finding, not a failure of the software
+    expected_false = {report["sweep"].paper_claim.name}
+    bad = [r.name for r in results if not r.holds and r.name not in expected_false]
+    if bad:
+        print(f"posforce theorems: checks that fail: {', '.join(bad)}", file=sys.stderr)
+    return EXIT_FAILED if bad else 0
+
+
 # ------------------------------------------------------------------ inspect / snapshot
 def cmd_inspect(args) -> int:
     from blocks.inspect import inspect_main
@@ -201,6 +235,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-figures", action="store_true", help="do not write the PNG figures")
     p.add_argument("--loop", choices=("exact", "sensor"), help="override the force loop option")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("theorems", help="check the paper's theorems along trajectories")
+    p.add_argument("--scenario", metavar="FILE",
+                   help="scenario TOML (default: scenarios/paper.toml)")
+    p.add_argument("--out", metavar="DIR", help="directory of theorems.png (default logs/)")
+    p.add_argument("--json", action="store_true", help="the results as JSON")
+    p.set_defaults(func=cmd_theorems)
 
     p = sub.add_parser("inspect", help="read a recording back, check it, print its summary")
     p.add_argument("file")

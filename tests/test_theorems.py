@@ -1,0 +1,310 @@
+"""The paper's theorems on simulated runs (verification/theorems.py).
+
+Every check passes on the paper's scenario (or, for the force error (34), fails
+there for a reason the derivation explains) and has a counterpart where a broken
+controller -- or a check told other gains than the run used -- makes it fail.
+Runs are cached per module; the whole file takes well under a minute.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+import blocks.diagram
+from blocks.allocation import allocation
+from blocks.runner import simulate
+from blocks.scenario import Reference, paper_scenario
+from blocks.signals import block, vec
+from verification import theorems as T
+
+PAPER = paper_scenario()
+
+
+def _gains(**kw):
+    return dataclasses.replace(PAPER.gains, **kw)
+
+
+def _scenario(**kw):
+    return dataclasses.replace(PAPER, **kw)
+
+
+def _off_constraint(**kw):
+    """Start q2 0.05 rad above the constraint surface (phi(0) > 0), velocities zero."""
+    p = PAPER.params
+    q0 = np.zeros(7)
+    q0[6] = math.asin(-p["l1"] / p["l2"]) + 0.05
+    return _scenario(q0=q0, on_constraint=False, horizon=3.0, **kw)
+
+
+#: the robot at rest at its initial configuration (zeta_d constant = zeta(0))
+REST_REFERENCE = Reference(offset=np.array([0.2, 0.0, 0.0]), amplitude=np.zeros(3),
+                           frequency=np.ones(3), phase=np.zeros(3))
+
+
+# ------------------------------------------------------------------ cached runs
+
+@pytest.fixture(scope="module")
+def paper_run():
+    run = simulate(PAPER, "nonadaptive", progress=False)
+    assert run.status == "completed"
+    return run
+
+
+@pytest.fixture(scope="module")
+def adaptive_run():
+    run = simulate(PAPER, "adaptive", progress=False)
+    assert run.status == "completed"
+    return run
+
+
+@pytest.fixture(scope="module")
+def wrong_sign_Kp_run():
+    # K_d Lambda + K_p = 0: e has a zero-stiffness mode and stops converging
+    return simulate(_scenario(gains=_gains(Kp=-1000.0 * np.eye(3)), horizon=2.0),
+                    "nonadaptive", progress=False)
+
+
+@pytest.fixture(scope="module")
+def negative_Kd_run():
+    # M_L Lambda + K_d < 0 for q1 (M_L[2,2] ~ 1.27): the q1 error grows ~ e^{6 t}
+    return simulate(_scenario(gains=_gains(Kd=-20.0 * np.eye(3)), horizon=1.0),
+                    "nonadaptive", progress=False)
+
+
+@pytest.fixture(scope="module")
+def wrong_sign_adaptation_run():
+    # a_hat_dot = +1000 Y^T s; the estimate runs away (the solver stalls near t = 0.3 s)
+    return simulate(_scenario(gains=_gains(Gamma=-1000.0 * np.eye(1)), horizon=0.25),
+                    "adaptive", progress=False)
+
+
+@pytest.fixture(scope="module")
+def off_constraint_run():
+    s = _off_constraint()
+    return s, simulate(s, "nonadaptive", progress=False)
+
+
+@pytest.fixture(scope="module")
+def sweep():
+    runs: dict = {}
+    result = T.force_error_sweep(PAPER, Kf_values=(10.0, 100.0, 1000.0), horizon=20.0,
+                                 runs=runs)
+    return result, runs
+
+
+@pytest.fixture(scope="module")
+def loop_runs():
+    runs: dict = {}
+    result = T.loop_choice_invariance(PAPER, horizon=5.0, runs=runs)
+    return result, runs
+
+
+# ------------------------------------------------------------------ (27), (30)
+
+def test_V_never_increases_in_the_paper_scenario(paper_run):
+    res = T.lyapunov_nonincreasing(paper_run)
+    assert res.holds, str(res)
+    assert res.measured["largest_increase_rel"] < 1e-9
+    # V really decays: 13 decades over the run
+    assert res.measured["V_end"] < 1e-10 * res.measured["V0"]
+
+
+def test_V_recomputed_from_the_signals_equals_the_recorded_V(paper_run):
+    V = paper_run.signals["V"][:, 0]
+    Vc = T._lyapunov(paper_run, PAPER, adaptive=False)
+    assert np.allclose(Vc, V, rtol=1e-12, atol=1e-12 * V[0])
+
+
+def test_V_check_catches_a_wrong_sign_Kp(wrong_sign_Kp_run):
+    res = T.lyapunov_nonincreasing(wrong_sign_Kp_run)  # V with the run's K_p = -1000 I
+    assert not res.holds, str(res)
+    assert res.measured["largest_increase_rel"] > 1e-4
+
+
+def test_V_check_catches_a_negative_Kd(negative_Kd_run):
+    for scenario in (None, PAPER):  # the run's own V and the V of the claimed gains
+        res = T.lyapunov_nonincreasing(negative_Kd_run, scenario=scenario)
+        assert not res.holds, str(res)
+        assert res.measured["largest_increase_rel"] > 1.0
+
+
+# ------------------------------------------------------------------ (28)-(32)
+
+def test_exponential_bound_holds_in_the_paper_scenario(paper_run):
+    res = T.exponential_bound(paper_run, PAPER)
+    assert res.holds, str(res)
+    m = res.measured
+    assert m["alpha"] == pytest.approx(500.0)          # 1/2 lambda_max(K_p) dominates
+    assert m["beta"] == pytest.approx(100.0)           # lambda_min(K_d)
+    assert 100.0 < m["sup_lambda_max_ML"] < 1000.0     # ~139 kg: M_L does not set alpha
+    assert m["worst_ratio"] < 1.0
+    # the bound is conservative: the observed decay is an order of magnitude faster
+    assert m["observed_rate_min_instantaneous"] > m["bound_rate"]
+    assert m["observed_rate_fit"] > 5.0 * m["bound_rate"]
+    # even the sharper rate of the same proof, 2 * 100 / 139 = 1.44 1/s, holds
+    assert m["sharper_rate"] == pytest.approx(200.0 / m["sup_lambda_max_ML"])
+    assert m["sharper_worst_ratio"] <= 1.0
+
+
+def test_exponential_bound_check_catches_a_wrong_sign_Kp(wrong_sign_Kp_run):
+    res = T.exponential_bound(wrong_sign_Kp_run, PAPER)
+    assert not res.holds, str(res)
+    assert res.measured["worst_ratio"] > 1.05
+
+
+def test_exponential_bound_check_catches_a_negative_Kd(negative_Kd_run):
+    res = T.exponential_bound(negative_Kd_run, PAPER)
+    assert not res.holds, str(res)
+    assert res.measured["worst_ratio"] > 10.0
+
+
+# ------------------------------------------------------------------ (37), (39)
+
+def test_V_a_never_increases_in_the_adaptive_paper_scenario(adaptive_run):
+    for scenario in (None, PAPER):
+        res = T.adaptive_lyapunov_nonincreasing(adaptive_run, scenario=scenario)
+        assert res.holds, str(res)
+    # V_a includes 1/2 a~^T Gamma^-1 a~ with a~(0) = -b/2
+    b = PAPER.params["m2"] * PAPER.params["l2"] ** 2 / 3
+    V0_na = T._lyapunov(adaptive_run, PAPER, adaptive=False)[0]
+    assert res.measured["V0"] - V0_na == pytest.approx(0.5 * (b / 2) ** 2 / 1000.0)
+
+
+def test_V_a_check_catches_a_wrong_sign_adaptation_law(wrong_sign_adaptation_run):
+    res = T.adaptive_lyapunov_nonincreasing(wrong_sign_adaptation_run, scenario=PAPER)
+    assert not res.holds, str(res)
+    assert res.measured["largest_increase_rel"] > 0.1
+
+
+def test_V_a_built_with_the_wrong_sign_Gamma_still_decreases(wrong_sign_adaptation_run):
+    # why the check must be told the claimed Gamma: (39) cancels the a~ terms for
+    # either sign of Gamma, so the indefinite V_a of the broken run still decreases
+    res = T.adaptive_lyapunov_nonincreasing(wrong_sign_adaptation_run)
+    assert res.holds, str(res)
+
+
+# ------------------------------------------------------------------ W(phi)
+
+def test_constraint_violation_decays_as_the_stabilization_predicts(off_constraint_run):
+    s, run = off_constraint_run
+    res = T.constraint_decay(run, s)
+    assert res.holds, str(res)
+    m = res.measured
+    assert m["phi0"] > 0.02
+    assert m["max_deviation_rel"] < 1e-5
+    assert m["predicted_asymptotic_rate"] == pytest.approx(10.0)  # double root -alpha
+    assert m["fitted_rate"] == pytest.approx(m["analytic_fitted_rate"], rel=1e-3)
+
+
+@pytest.mark.parametrize("alpha, beta", [(20.0, 10.0), (5.0, 10.0)],
+                         ids=["overdamped", "underdamped"])
+def test_constraint_decay_matches_for_distinct_roots(alpha, beta):
+    s = _off_constraint(alpha=alpha, beta=beta)
+    run = simulate(s, "nonadaptive", progress=False)
+    res = T.constraint_decay(run, s)
+    assert res.holds, str(res)
+
+
+def test_constraint_check_catches_a_plant_with_other_alpha_beta():
+    run = simulate(_off_constraint(alpha=5.0, beta=5.0), "nonadaptive", progress=False)
+    res = T.constraint_decay(run, _off_constraint())  # told alpha = beta = 10
+    assert not res.holds, str(res)
+    assert res.measured["max_deviation_rel"] > 0.1
+
+
+# ------------------------------------------------------------------ (33)-(34)
+
+def test_force_error_follows_the_derived_relation_for_every_Kf(sweep):
+    result, _ = sweep
+    assert result.derived.holds, str(result.derived)
+    for row in result.table:
+        assert row["ratio"] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_force_error_scales_as_one_over_one_plus_Kf(sweep):
+    result, _ = sweep
+    scaled = [row["scaled"] for row in result.table]
+    assert np.ptp(scaled) < 1e-3 * np.mean(scaled)
+    assert 50.0 < np.mean(scaled) < 100.0  # ~70.5 N: lambda_0 averaged over a period
+
+
+def test_force_error_does_not_vanish_contrary_to_34(sweep):
+    result, _ = sweep
+    claim = result.paper_claim
+    assert not claim.holds, str(claim)
+    # the position errors have converged and the right side of (34) is zero ...
+    assert claim.measured["max_final_abs_position_error"] < 1e-4
+    assert claim.measured["max_abs_paper_34_prediction"] < 1e-9
+    # ... but the steady force error is lambda_0 / (1 + K_f), not 0
+    row = {r["Kf"]: r for r in result.table}[100.0]
+    assert row["steady_e_lambda"] > 0.5
+
+
+def test_force_relation_check_catches_a_wrong_Kf(sweep):
+    _, runs = sweep
+    told = _scenario(gains=_gains(Kf=10.0 * np.eye(1)))
+    assert T.force_relation(runs[100.0], _scenario(gains=_gains(Kf=100.0 * np.eye(1)))).holds
+    res = T.force_relation(runs[100.0], told)
+    assert not res.holds, str(res)
+
+
+def test_steady_force_error_at_rest_is_half_the_weight_of_link2_over_one_plus_Kf():
+    # an independent check of (*): at rest, with no torque on q2, link 2 rests on the
+    # floor and lambda_0 = m2 g / 2 by the moment balance about its hinge
+    s = _scenario(reference=REST_REFERENCE)
+    result = T.force_error_sweep(s, Kf_values=(100.0,), horizon=2.0, window=1.0)
+    row = result.table[0]
+    half_weight = PAPER.params["m2"] * PAPER.params["g"] / 2
+    assert row["steady_lambda_0"] == pytest.approx(half_weight, rel=1e-6)
+    assert row["steady_e_lambda"] == pytest.approx(half_weight / 101.0, rel=1e-6)
+    assert not result.paper_claim.holds
+
+
+def test_34_check_can_hold_when_lambda_0_vanishes():
+    # the claim check is not rigged to fail: with (almost) no gravity and the robot at
+    # rest, lambda_0 ~ 0 and e_lambda -> 0 as (34) says
+    s = _scenario(reference=REST_REFERENCE, params=dict(PAPER.params, g=1e-6))
+    result = T.force_error_sweep(s, Kf_values=(100.0,), horizon=2.0, window=1.0)
+    assert result.paper_claim.holds, str(result.paper_claim)
+    assert result.derived.holds, str(result.derived)
+
+
+# ------------------------------------------------------------------ force loop
+
+def test_position_errors_do_not_depend_on_the_force_loop(loop_runs):
+    res, runs = loop_runs
+    assert res.holds, str(res)
+    assert res.measured["relative_difference"] < 1e-4
+    # the loops do differ in the force (the sensor's lag), just not in position
+    assert res.measured["max_abs_e_lambda_difference"] > 1.0
+
+
+def test_position_errors_do_not_depend_on_the_force_loop_with_a_slow_sensor():
+    res = T.loop_choice_invariance(_scenario(sensor_tau=0.05), horizon=2.0)
+    assert res.holds, str(res)
+
+
+def _leaky_allocation(model, name="allocation"):
+    """A broken (24): part of u_f also drives joint 1, which is not along J^T."""
+    fn, p = model.fn.allocation, model.p
+    k = len(model.inputs.constraint)
+    leak = np.array([0.0, 0.0, 0.5, 0.0])
+
+    def outfcn(t, x, u, params):
+        B1inv_JwT = fn(u[4 + k:11 + k], p)[0]
+        return u[:4] - B1inv_JwT @ u[4:4 + k] + leak * u[4]
+
+    return block(None, outfcn, name=name, inputs=vec("u_p", 4) + vec("u_f", k) + vec("q", 7),
+                 outputs=vec("u", 4), feedthrough=True)
+
+
+def test_loop_check_catches_force_control_leaking_into_position(monkeypatch):
+    assert blocks.diagram.allocation is allocation
+    monkeypatch.setattr(blocks.diagram, "allocation", _leaky_allocation)
+    res = T.loop_choice_invariance(PAPER, horizon=2.0)
+    assert not res.holds, str(res)
+    assert res.measured["relative_difference"] > 3e-4
