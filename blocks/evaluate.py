@@ -21,6 +21,10 @@ class AlgebraicLoopError(ValueError):
     """The declared feedthrough of the blocks forms a cycle."""
 
 
+class BudgetExceeded(RuntimeError):
+    """More right-hand-side evaluations than :attr:`CompiledDiagram.budget` allows."""
+
+
 class CompiledDiagram:
     """Evaluation schedule of an interconnected system.
 
@@ -97,6 +101,9 @@ class CompiledDiagram:
         self._y = np.empty(self.n_outputs)
         self._no_input = np.zeros(0)
         self.nfev = 0
+        #: evaluations allowed before :meth:`rhs` raises BudgetExceeded (a diverging or
+        #: stalled integration); the runner sets it
+        self.budget = np.inf
 
     @staticmethod
     def _gather(idx: np.ndarray):
@@ -145,6 +152,9 @@ class CompiledDiagram:
         Update functions run after all outputs are known.
         """
         self.nfev += 1
+        if self.nfev > self.budget:
+            raise BudgetExceeded(f"more than {self.budget:.0f} right-hand-side evaluations "
+                                 f"at t = {t:.6g} s")
         y = self._y
         P = self.params
         no_input = self._no_input

@@ -20,7 +20,7 @@ import numpy as np
 from scipy import integrate
 
 from .diagram import Diagram, build_diagram
-from .evaluate import CompiledDiagram
+from .evaluate import BudgetExceeded, CompiledDiagram
 from .scenario import Scenario
 from .signals import as_matrix
 from .summary import summarize
@@ -30,6 +30,12 @@ SOLVERS = {
     "Radau": integrate.Radau, "BDF": integrate.BDF, "LSODA": integrate.LSODA,
 }
 DRAWING = ("centre", "base", "hinge", "tip", "wheel_left", "wheel_right")
+#: a state component beyond this (m, rad, m/s, rad/s, or an estimate in SI units) is
+#: taken as divergence of the closed loop
+MAX_STATE = 1e5
+#: right-hand-side evaluations one solver step, and a whole run, may take
+MAX_EVALS_PER_STEP = 20_000
+MAX_EVALS = 2_000_000
 
 
 @dataclass
@@ -165,12 +171,25 @@ def simulate(
         integration_s += time.perf_counter() - t0
         next_grid = 1
         seg = 0
+        min_step = 1e-12 * max(horizon, 1.0)
+        tiny_steps = 0
         while solver.status == "running":
             t0 = time.perf_counter()
+            # a step that needs this many evaluations is a stalled integration
+            compiled.budget = min(compiled.nfev + MAX_EVALS_PER_STEP, MAX_EVALS)
             msg = solver.step()
             if solver.status == "failed":
                 raise RuntimeError(f"solver failed at t = {solver.t:.4g} s: {msg}")
             t_new = solver.t
+            # a diverging closed loop (e.g. gains of the wrong sign) would otherwise
+            # shrink the step forever
+            if not np.all(np.isfinite(solver.y)) or np.max(np.abs(solver.y)) > MAX_STATE:
+                raise RuntimeError(f"the state diverged at t = {t_new:.4g} s "
+                                   f"(|x| > {MAX_STATE:g})")
+            tiny_steps = tiny_steps + 1 if (solver.step_size or 0.0) < min_step else 0
+            if tiny_steps > 100:
+                raise RuntimeError(f"the solver's step collapsed below {min_step:g} s "
+                                   f"at t = {t_new:.6g} s (diverging or too stiff)")
             hi = np.searchsorted(grid, t_new, side="right")
             if hi > next_grid:
                 dense = solver.dense_output()
@@ -187,6 +206,9 @@ def simulate(
                     _progress(case, t_new, horizon, sys.stderr)
     except KeyboardInterrupt:
         status, message = "interrupted", "interrupted (Ctrl-C)"
+    except BudgetExceeded as exc:
+        status, message = "failed", (f"the integration stalled ({exc}): the closed loop "
+                                     f"diverges or is too stiff for {scenario.method}")
     except (RuntimeError, ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
         status, message = "failed", str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     finally:

@@ -1,0 +1,53 @@
+"""A run that fails midway stops with one line, a non-zero exit, and a readable recording."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+
+from blocks.inspect import check_recording, read_recording
+from blocks.recording import open_recording
+from blocks.runner import desired_path, simulate
+from blocks.scenario import paper_scenario
+
+
+def _static(scenario, case):
+    return {"case": case, "params": scenario.params, "gains": {}, "unknowns": [],
+            "scenario_text": "", "versions": {}, "r": scenario.params["r"],
+            "l": scenario.params["l"], "desired_path": desired_path(scenario)}
+
+
+def test_a_diverging_loop_fails_and_keeps_its_completed_segments(tmp_path):
+    # K_d of the wrong sign: V grows, the state runs away within a fraction of a second
+    scenario = paper_scenario()
+    scenario.gains.Kd = -100.0 * np.eye(3)
+    scenario.horizon = 5.0
+    recorder = open_recording(tmp_path / "nonadaptive.rrd", "nonadaptive",
+                              _static(scenario, "nonadaptive"), notify=lambda m: None)
+    run = simulate(scenario, "nonadaptive", recorder=recorder, progress=False)
+    assert run.status == "failed"
+    assert "diverged" in run.message and "\n" not in run.message
+    t, signals, static = read_recording(recorder.path)
+    assert 0.0 < t[-1] < scenario.horizon
+    assert np.all(np.isfinite(signals["e"]))
+    # what was recorded ends with a completed segment: the last output point before a
+    # segment boundary (a multiple of horizon / segments)
+    seg = scenario.horizon / scenario.segments
+    boundary = np.ceil(t[-1] / seg - 1e-9) * seg
+    assert 0.0 <= boundary - t[-1] < scenario.output_dt
+    assert check_recording(t, signals, static) == ["run status: failed"]
+
+
+def test_the_cli_reports_a_failed_run_in_one_line_with_exit_1(tmp_path):
+    bad = tmp_path / "violent.toml"
+    # a valid but absurd adaptation gain: the estimate runs away at once
+    bad.write_text("[gains]\nGamma = 1e9\n[simulation]\nhorizon = 1.0\n")
+    proc = subprocess.run([sys.executable, "-m", "posforce_cli", "simulate", "--scenario",
+                           str(bad), "--case", "adaptive", "--out", str(tmp_path / "out"),
+                           "--no-figures"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 1
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "diverged" in lines[0] and "Traceback" not in proc.stderr
+    assert (tmp_path / "out" / "adaptive.rrd").exists()
