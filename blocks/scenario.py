@@ -454,10 +454,11 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", source_text: str =
                 f"{reader.where('constraint', 'phi', value)}: "
                 "expected a string or a list of strings"
             )
-        if len(items) > len(MANIPULATOR_COORDINATES):
+        if len(items) > 1:
+            # the blocks are built for zeta = (xi_1, q_1r) of dimension 3 (one constraint)
             raise reader.fail(
-                f"{reader.where('constraint', 'phi', value)}: at most "
-                f"{len(MANIPULATOR_COORDINATES)} constraints (one per manipulator joint)"
+                f"{reader.where('constraint', 'phi', value)}: one holonomic constraint is "
+                "supported (the position controller acts on zeta of dimension 3)"
             )
         for text in items:
             reader.expression(value, text)

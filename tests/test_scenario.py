@@ -148,6 +148,8 @@ BAD = [
     ("[params]\nm3 = 1.0", r"unknown key \[params\] m3"),
     ("[gains]\nKq = 1.0", r"unknown key \[gains\] Kq"),
     ("[foo]\na = 1", r"unknown table \[foo\]"),
+    ("[constraint]\nphi = ['l1 + l2*sin(q2)', 'q1 - 0.3']\nconstrained = ['q2', 'q1']",
+     r"\[constraint\] phi = .*: one holonomic constraint is supported"),
     ("foo = 1", r"unknown key foo at top level"),
     ("[params.sub]\na = 1", r"unknown key \[params\] sub"),
     ("params = 3", r"params = 3: expected a table \[params\]"),
