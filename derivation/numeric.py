@@ -55,7 +55,7 @@ class NumericModel:
     params : physical parameters by name (defaults: the paper and CONVENTIONS.md).
     inputs : derivation inputs (constraint, constrained coordinates, unknowns).
     lumped_override : values for a and/or b instead of m2 l2 / 2, m2 l2^2 / 3
-        (used by the adaptive controller for its estimate).
+        (a model with other values of the lumped parameters; see with_params).
     """
 
     def __init__(
