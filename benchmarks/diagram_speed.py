@@ -113,27 +113,31 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--case", default="adaptive", choices=("adaptive", "nonadaptive"))
     ap.add_argument("--skip-b", action="store_true", help="skip plain input_output_response")
+    ap.add_argument("--repeat", type=int, default=3, help="runs of (a) and (c), best kept")
     args = ap.parse_args()
     sc = paper_scenario()
     grid = np.arange(0.0, sc.horizon + 0.5 * sc.output_dt, sc.output_dt)
     rows = {}
 
-    # (a) the project's default path (no recording, no progress bar)
-    t0 = time.perf_counter()
-    run = simulate(sc, args.case, progress=False)
-    wall_total = time.perf_counter() - t0
-    rows["a"] = ("default path (blocks.runner.simulate)", run.extra["rhs_evaluations"],
-                 run.extra["integration_wall_s"], wall_total)
-    x_a = None
+    # (a) and (c), alternated --repeat times; the best of each is reported (the
+    # machine's noise only ever adds time)
     diagram = build_diagram(sc, args.case)
-
-    # (c) fused right-hand side
-    rhs, counter = fused_rhs(sc, diagram)
-    t0 = time.perf_counter()
-    sol = solve_ivp(rhs, (0.0, sc.horizon), diagram.x0, method=sc.method, t_eval=grid,
-                    rtol=sc.rtol, atol=sc.atol)
-    wall_c = time.perf_counter() - t0
-    rows["c"] = ("fused RHS + solve_ivp", counter[0], wall_c, wall_c)
+    best_a = best_c = None
+    for _ in range(args.repeat):
+        t0 = time.perf_counter()
+        run = simulate(sc, args.case, progress=False)
+        wall_total = time.perf_counter() - t0
+        if best_a is None or run.extra["integration_wall_s"] < best_a[2]:
+            best_a = ("default path (blocks.runner.simulate)", run.extra["rhs_evaluations"],
+                      run.extra["integration_wall_s"], wall_total)
+        rhs, counter = fused_rhs(sc, diagram)
+        t0 = time.perf_counter()
+        sol = solve_ivp(rhs, (0.0, sc.horizon), diagram.x0, method=sc.method, t_eval=grid,
+                        rtol=sc.rtol, atol=sc.atol)
+        wall_c = time.perf_counter() - t0
+        if best_c is None or wall_c < best_c[2]:
+            best_c = ("fused RHS + solve_ivp", counter[0], wall_c, wall_c)
+    rows["a"], rows["c"] = best_a, best_c
     x_c = sol.y[:, -1]
 
     # (b) plain python-control
@@ -160,7 +164,7 @@ def main() -> int:
     x_a = np.concatenate([run.signals["q"][-1], run.signals["dw"][-1],
                           run.signals["a_hat"][-1]])
     print(f"20 s {args.case} scenario, solver {sc.method}, rtol {sc.rtol:g}, atol {sc.atol:g}, "
-          f"{len(grid)} output points")
+          f"{len(grid)} output points; (a), (c): best of {args.repeat} alternated runs")
     print(f"{'path':42s} {'RHS evals':>10s} {'us/eval':>9s} {'integration s':>14s} "
           f"{'total s':>9s}")
     for key in ("a", "b", "c"):

@@ -104,6 +104,8 @@ class CompiledDiagram:
         #: evaluations allowed before :meth:`rhs` raises BudgetExceeded (a diverging or
         #: stalled integration); the runner sets it
         self.budget = np.inf
+        # the unrolled schedule (see _compile_rhs) replaces the rhs method on the instance
+        self.rhs = self._compile_rhs()
 
     @staticmethod
     def _gather(idx: np.ndarray):
@@ -144,31 +146,48 @@ class CompiledDiagram:
             y[ys] = outfcn(t, x[xs], y[idx] if ft else no_input, P)
         return y
 
+    def _compile_rhs(self):
+        """Straight-line Python for :meth:`rhs`: the schedule unrolled, one statement per
+        block output and update, with the slices and index arrays bound as constants."""
+        ns: dict = {"np": np, "NOIN": self._no_input, "EMPTY": np.zeros(0),
+                    "self": self, "BudgetExceeded": BudgetExceeded}
+        body = ["def rhs(t, x):",
+                "    self.nfev += 1",
+                "    if self.nfev > self.budget:",
+                "        raise BudgetExceeded(f'more than {self.budget:.0f} right-hand-side "
+                "evaluations at t = {t:.6g} s')",
+                "    y = Y",
+                "    P = self.params"]
+        ns["Y"] = self._y
+        updates = []
+        for n, ((outfcn, updfcn, xs, ys, idx), ft) in enumerate(
+                zip(self._rhs_plan, self._rhs_feed, strict=True)):
+            ns[f"out{n}"], ns[f"ys{n}"], ns[f"in{n}"] = outfcn, ys, idx
+            xv = "EMPTY"
+            if xs.stop > xs.start:
+                ns[f"xs{n}"] = xs
+                body.append(f"    x{n} = x[xs{n}]")
+                xv = f"x{n}"
+            u = f"y[in{n}]" if ft else "NOIN"
+            body.append(f"    y[ys{n}] = out{n}(t, {xv}, {u}, P)")
+            if updfcn is not None:
+                ns[f"upd{n}"] = updfcn
+                updates.append(f"    dx[xs{n}] = upd{n}(t, {xv}, y[in{n}], P)")
+        body.append("    dx = np.empty_like(x)")
+        body += updates
+        body.append("    return dx")
+        exec(compile("\n".join(body), f"<compiled diagram {self.system.name}>", "exec"), ns)
+        return ns["rhs"]
+
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
         """State derivative of the interconnected system.
 
-        Each block's state view is made once and passed to both its output and
-        update function (blocks may memoize on it, see :class:`blocks.plant.PlantCore`).
-        Update functions run after all outputs are known.
+        Runs the unrolled schedule of :meth:`_compile_rhs`: each block's output function
+        once, in feedthrough order, then the update functions.  Each block's state view
+        is made once and passed to both its output and update function (blocks may
+        memoize on it, see :class:`blocks.plant.PlantCore`).
         """
-        self.nfev += 1
-        if self.nfev > self.budget:
-            raise BudgetExceeded(f"more than {self.budget:.0f} right-hand-side evaluations "
-                                 f"at t = {t:.6g} s")
-        y = self._y
-        P = self.params
-        no_input = self._no_input
-        pending = []
-        for (outfcn, updfcn, xs, ys, idx), ft in zip(self._rhs_plan, self._rhs_feed,
-                                                     strict=True):
-            xv = x[xs]
-            y[ys] = outfcn(t, xv, y[idx] if ft else no_input, P)
-            if updfcn is not None:
-                pending.append((updfcn, xv, xs, idx))
-        dx = np.empty_like(x)
-        for updfcn, xv, xs, idx in pending:
-            dx[xs] = updfcn(t, xv, y[idx], P)
-        return dx
+        raise NotImplementedError  # replaced by the compiled schedule in __init__
 
     def signal_index(self) -> dict[str, np.ndarray]:
         """Base signal name -> indices into :meth:`outputs` (e.g. 'q' -> 7 indices)."""
