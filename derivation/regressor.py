@@ -30,6 +30,10 @@ def linear_parametrization(
     for ai in unknowns:
         if any(sp.expand(entry.diff(ai)) != 0 for entry in Y):
             raise NotLinearError(f"the model is not linear in the unknown parameter {ai}")
+    for col, ai in enumerate(unknowns):
+        if all(entry == 0 for entry in Y[:, col]):
+            raise NotLinearError(f"the unknown parameter {ai} does not enter the reduced "
+                                 "dynamics (its regressor is zero): nothing to estimate")
     known = tau.xreplace({ai: 0 for ai in unknowns})
     if expand:
         Y, known = Y.applyfunc(sp.expand), known.applyfunc(sp.expand)
