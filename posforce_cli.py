@@ -30,19 +30,6 @@ class UsageError(Exception):
     """Bad input: reported in one line, exit status 2."""
 
 
-def _versions() -> dict[str, str]:
-    from importlib import metadata
-
-    out = {}
-    for pkg in ("posforce", "control", "sympy", "numpy", "scipy", "rerun-sdk", "matplotlib"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            out[pkg] = "not installed"
-    out["python"] = sys.version.split()[0]
-    return out
-
-
 # ------------------------------------------------------------------ verify
 def cmd_verify(args) -> int:
     from verification import identities, paper_check
@@ -82,25 +69,6 @@ def _load_scenario(path: str | None):
         raise UsageError(str(exc)) from None
 
 
-def _static(scenario, case: str) -> dict:
-    from blocks.runner import desired_path
-    from blocks.scenario import scenario_to_dict
-
-    d = scenario_to_dict(scenario)
-    return {
-        "case": case,
-        "params": d.get("params", {}),
-        "gains": d.get("gains", {}),
-        "unknowns": list(scenario.unknowns) if case == "adaptive" else [],
-        "scenario_text": scenario.source_text,
-        "scenario": d,
-        "versions": _versions(),
-        "r": float(scenario.params["r"]),
-        "l": float(scenario.params["l"]),
-        "desired_path": desired_path(scenario),
-    }
-
-
 def cmd_simulate(args) -> int:
     scenario = _load_scenario(args.scenario)
     if args.loop:
@@ -121,9 +89,9 @@ def cmd_simulate(args) -> int:
     for case in cases:
         recorder = None
         if not args.no_record:
-            from blocks.recording import open_recording
+            from blocks.recording import open_recording, static_metadata
 
-            recorder = open_recording(out / f"{case}.rrd", case, _static(scenario, case),
+            recorder = open_recording(out / f"{case}.rrd", case, static_metadata(scenario, case),
                                       spawn=args.spawn, connect=args.connect, force=args.force)
         run = simulate(scenario, case, recorder=recorder, progress=None if not args.json else False)
         if recorder is not None:

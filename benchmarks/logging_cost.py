@@ -14,9 +14,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from blocks.recording import open_recording
-from blocks.runner import desired_path, simulate
-from blocks.scenario import paper_scenario, scenario_to_dict
+from blocks.recording import open_recording, static_metadata
+from blocks.runner import simulate
+from blocks.scenario import paper_scenario
 
 
 def main() -> int:
@@ -28,12 +28,8 @@ def main() -> int:
             t0 = time.perf_counter()
             simulate(sc, case, progress=False)
             off = time.perf_counter() - t0
-            static = {"case": case, "params": sc.params, "gains": scenario_to_dict(sc)["gains"],
-                      "unknowns": list(sc.unknowns) if case == "adaptive" else [],
-                      "scenario_text": sc.source_text, "scenario": scenario_to_dict(sc),
-                      "versions": {}, "r": sc.params["r"], "l": sc.params["l"],
-                      "desired_path": desired_path(sc)}
-            rec = open_recording(Path(tmp) / f"{case}.rrd", case, static, notify=lambda m: None)
+            rec = open_recording(Path(tmp) / f"{case}.rrd", case, static_metadata(sc, case),
+                                 notify=lambda m: None)
             t0 = time.perf_counter()
             run = simulate(sc, case, recorder=rec, progress=False)
             on = time.perf_counter() - t0

@@ -16,6 +16,8 @@ from __future__ import annotations
 import control as ct
 import numpy as np
 
+from .signals import index
+
 
 class AlgebraicLoopError(ValueError):
     """The declared feedthrough of the blocks forms a cycle."""
@@ -89,7 +91,7 @@ class CompiledDiagram:
         def plan(order):
             return [
                 (b["sys"].outfcn, b["sys"].updfcn if b["sys"].nstates else None, b["x"],
-                 b["y"], self._gather(b["in"]) if b["feedthrough"] or b["sys"].nstates
+                 b["y"], index(b["in"]) if b["feedthrough"] or b["sys"].nstates
                  else None)
                 for b in (self.blocks[i] for i in order)
             ]
@@ -104,15 +106,12 @@ class CompiledDiagram:
         #: evaluations allowed before :meth:`rhs` raises BudgetExceeded (a diverging or
         #: stalled integration); the runner sets it
         self.budget = np.inf
-        # the unrolled schedule (see _compile_rhs) replaces the rhs method on the instance
+        #: ``rhs(t, x)``: the state derivative of the interconnected system -- the
+        #: unrolled schedule of :meth:`_compile_rhs`: each block's output function once,
+        #: in feedthrough order, then the update functions.  A block's output and update
+        #: function get the same state view (blocks may memoize on it, see
+        #: :class:`blocks.plant.PlantCore`).
         self.rhs = self._compile_rhs()
-
-    @staticmethod
-    def _gather(idx: np.ndarray):
-        """A slice when the indices are one contiguous run, else the index array."""
-        if idx.size and np.all(np.diff(idx) == 1):
-            return slice(int(idx[0]), int(idx[-1]) + 1)
-        return idx
 
     def _schedule(self, deps: list[set[int]]) -> list[int]:
         """Order: blocks without feedthrough first, then feedthrough blocks after their sources."""
@@ -178,16 +177,6 @@ class CompiledDiagram:
         body.append("    return dx")
         exec(compile("\n".join(body), f"<compiled diagram {self.system.name}>", "exec"), ns)
         return ns["rhs"]
-
-    def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
-        """State derivative of the interconnected system.
-
-        Runs the unrolled schedule of :meth:`_compile_rhs`: each block's output function
-        once, in feedthrough order, then the update functions.  Each block's state view
-        is made once and passed to both its output and update function (blocks may
-        memoize on it, see :class:`blocks.plant.PlantCore`).
-        """
-        raise NotImplementedError  # replaced by the compiled schedule in __init__
 
     def signal_index(self) -> dict[str, np.ndarray]:
         """Base signal name -> indices into :meth:`outputs` (e.g. 'q' -> 7 indices)."""

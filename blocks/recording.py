@@ -751,6 +751,40 @@ class Recorder:
         self.close()
 
 
+def package_versions() -> dict[str, str]:
+    """Versions of the packages a recording depends on (recorded as static data)."""
+    from importlib import metadata
+
+    out = {}
+    for pkg in ("posforce", "control", "sympy", "numpy", "scipy", "rerun-sdk", "matplotlib"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    out["python"] = sys.version.split()[0]
+    return out
+
+
+def static_metadata(scenario, case: str) -> dict:
+    """The static data of a recording of one case of a scenario (see :func:`open_recording`)."""
+    from .runner import desired_path
+    from .scenario import scenario_to_dict
+
+    d = scenario_to_dict(scenario)
+    return {
+        "case": case,
+        "params": d.get("params", {}),
+        "gains": d.get("gains", {}),
+        "unknowns": list(scenario.unknowns) if case == "adaptive" else [],
+        "scenario_text": scenario.source_text,
+        "scenario": d,
+        "versions": package_versions(),
+        "r": float(scenario.params["r"]),
+        "l": float(scenario.params["l"]),
+        "desired_path": desired_path(scenario),
+    }
+
+
 def open_recording(
     path: str | os.PathLike,
     case: str,

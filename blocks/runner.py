@@ -254,10 +254,4 @@ def desired_path(scenario: Scenario, n: int = 1000) -> np.ndarray:
     return z[:, :2]
 
 
-def simulate_both(scenario: Scenario, cases=("nonadaptive", "adaptive"), **kwargs):
-    """Run several cases; returns {case: RunResult}."""
-    return {case: simulate(scenario, case, **kwargs) for case in cases}
-
-
-__all__ = ["RunResult", "SOLVERS", "Tracer", "build_diagram", "desired_path", "simulate",
-           "simulate_both"]
+__all__ = ["RunResult", "SOLVERS", "Tracer", "build_diagram", "desired_path", "simulate"]

@@ -17,8 +17,9 @@ Scenario files are TOML::
 
 Missing tables and keys take the defaults of the dataclasses below.  A gain is a
 number (times the identity), a list (the diagonal) or a list of lists (the
-matrix).  Sizes: with k constraints and n_a unknowns, Kp, Kd, Lambda and the
-reference vectors have n_zeta = 4 - k entries (3 for the paper), K0, K1 are 4x4,
+matrix).  Sizes: with k constraints (k = 1 is accepted: the blocks need
+n_zeta = 3) and n_a unknowns, Kp, Kd, Lambda and the reference vectors have
+n_zeta = 4 - k entries, K0, K1 are 4x4,
 Kf is k x k, lambda_d has k entries and Gamma is n_a x n_a.  When k or n_a
 differ from the paper's, a missing gain is the paper's diagonal value times the
 identity of the right size (and a missing reference is the paper's, cut to

@@ -265,10 +265,6 @@ class SymbolicModel:
         """Order of the numeric parameter vector: PARAM_NAMES then a, b."""
         return [robot.PARAMS[n] for n in robot.PARAM_NAMES] + [robot.a, robot.b]
 
-    def substitute_lumped(self, expr):
-        """Replace a, b by their definitions in m2, l2."""
-        return expr.xreplace(robot.LUMPED) if hasattr(expr, "xreplace") else expr
-
 
 def symbolic_model(
     constraint: Sequence[str] | str | None = None,

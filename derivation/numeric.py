@@ -92,9 +92,9 @@ class NumericModel:
         params = dict(self.params, **phys)
         return NumericModel(params, self.inputs, lump or None)
 
-    def theta_vector(self, p: np.ndarray | None = None) -> np.ndarray:
+    def theta_vector(self) -> np.ndarray:
         """Values of the unknown parameters a (the adaptive case's true values)."""
-        return (self.p if p is None else p)[self.unknown_index].copy()
+        return self.p[self.unknown_index].copy()
 
     # ----------------------------------------------- generalized coordinates
     def Q(self, q) -> np.ndarray:

@@ -252,10 +252,9 @@ def test_inspect_agrees_with_simulate(simulated, case):
 @pytest.fixture(scope="module")
 def recorded_run(tmp_path_factory):
     """An adaptive run simulated in this process and recorded, with its RunResult."""
-    from blocks.recording import open_recording
+    from blocks.recording import open_recording, static_metadata
     from blocks.runner import simulate
     from blocks.scenario import load_scenario
-    from posforce_cli import _static
 
     was_strict = rr.strict_mode()
     rr.set_strict_mode(True)
@@ -263,7 +262,7 @@ def recorded_run(tmp_path_factory):
         # 1 s in 3 segments: segment bounds fall between output samples
         scenario = replace(load_scenario(SHORT), horizon=1.0, segments=3)
         path = tmp_path_factory.mktemp("roundtrip") / "adaptive.rrd"
-        recorder = open_recording(path, "adaptive", _static(scenario, "adaptive"),
+        recorder = open_recording(path, "adaptive", static_metadata(scenario, "adaptive"),
                                   notify=lambda message: None)
         run = simulate(scenario, "adaptive", recorder=recorder, progress=False)
         assert recorder.path == path and recorder.segments == 3

@@ -8,15 +8,9 @@ import sys
 import numpy as np
 
 from blocks.inspect import check_recording, read_recording
-from blocks.recording import open_recording
-from blocks.runner import desired_path, simulate
+from blocks.recording import open_recording, static_metadata
+from blocks.runner import simulate
 from blocks.scenario import paper_scenario
-
-
-def _static(scenario, case):
-    return {"case": case, "params": scenario.params, "gains": {}, "unknowns": [],
-            "scenario_text": "", "versions": {}, "r": scenario.params["r"],
-            "l": scenario.params["l"], "desired_path": desired_path(scenario)}
 
 
 def test_a_diverging_loop_fails_and_keeps_its_completed_segments(tmp_path):
@@ -25,7 +19,7 @@ def test_a_diverging_loop_fails_and_keeps_its_completed_segments(tmp_path):
     scenario.gains.Kd = -100.0 * np.eye(3)
     scenario.horizon = 5.0
     recorder = open_recording(tmp_path / "nonadaptive.rrd", "nonadaptive",
-                              _static(scenario, "nonadaptive"), notify=lambda m: None)
+                              static_metadata(scenario, "nonadaptive"), notify=lambda m: None)
     run = simulate(scenario, "nonadaptive", recorder=recorder, progress=False)
     assert run.status == "failed"
     assert "diverged" in run.message and "\n" not in run.message
@@ -37,7 +31,11 @@ def test_a_diverging_loop_fails_and_keeps_its_completed_segments(tmp_path):
     seg = scenario.horizon / scenario.segments
     boundary = np.ceil(t[-1] / seg - 1e-9) * seg
     assert 0.0 <= boundary - t[-1] < scenario.output_dt
-    assert check_recording(t, signals, static) == ["run status: failed"]
+    problems = check_recording(t, signals, static)
+    assert "run status: failed" in problems
+    # and, knowing the scenario's horizon, that it stops short of it; nothing else
+    assert [p for p in problems if p != "run status: failed"] == [
+        f"time ends at {t[-1]:.2f} s, not at the horizon {scenario.horizon:g} s"]
 
 
 def test_the_cli_reports_a_failed_run_in_one_line_with_exit_1(tmp_path):
