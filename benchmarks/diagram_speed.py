@@ -2,7 +2,7 @@
 
 Times the paper's 20 s adaptive scenario through
   (a) the project's default simulation path of the interconnected diagram
-      (blocks.runner.simulate: the compiled diagram evaluation + the solver),
+      (posforce.simulation.runner.simulate: the compiled diagram evaluation + the solver),
   (b) plain control.input_output_response on the same diagram,
   (c) one fused right-hand side written directly from the same generated
       functions, handed to scipy.integrate.solve_ivp,
@@ -20,12 +20,11 @@ import time
 
 import control as ct
 import numpy as np
+from posforce.blocks.ports import as_matrix
+from posforce.simulation.diagram import build_diagram
+from posforce.simulation.runner import simulate
+from posforce.simulation.scenario import paper_scenario
 from scipy.integrate import solve_ivp
-
-from blocks.diagram import build_diagram
-from blocks.runner import simulate
-from blocks.scenario import paper_scenario
-from blocks.signals import as_matrix
 
 
 def fused_rhs(scenario, diagram):
@@ -128,7 +127,8 @@ def main() -> int:
         run = simulate(sc, args.case, progress=False)
         wall_total = time.perf_counter() - t0
         if best_a is None or run.extra["integration_wall_s"] < best_a[2]:
-            best_a = ("default path (blocks.runner.simulate)", run.extra["rhs_evaluations"],
+            best_a = ("default path (posforce.simulation.runner.simulate)",
+                      run.extra["rhs_evaluations"],
                       run.extra["integration_wall_s"], wall_total)
         rhs, counter = fused_rhs(sc, diagram)
         t0 = time.perf_counter()

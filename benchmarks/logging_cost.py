@@ -14,9 +14,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from blocks.recording import open_recording, static_metadata
-from blocks.runner import simulate
-from blocks.scenario import paper_scenario
+from posforce.recording.schema import static_metadata
+from posforce.recording.writer import open_recording
+from posforce.simulation.runner import simulate
+from posforce.simulation.scenario import paper_scenario
 
 
 def main() -> int:

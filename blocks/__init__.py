@@ -1,1 +1,1 @@
-"""Blocks of the closed loop as python-control nonlinear I/O systems."""
+"""The control blocks of the closed loop, each a ``control.nlsys``, and their port helpers."""

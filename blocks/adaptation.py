@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .signals import block, vec
+from .ports import block, vec
 
 
 def adaptation_law(n_a: int, Gamma, projection=None, name: str = "adaptation"):

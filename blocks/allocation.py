@@ -9,9 +9,8 @@ Outputs : u[4] = (tau_l, tau_r, tau_1, tau_2)
 
 from __future__ import annotations
 
-from derivation import NumericModel
-
-from .signals import block, vec
+from ..derivation import NumericModel
+from .ports import block, vec
 
 
 def allocation(model: NumericModel, name: str = "allocation"):

@@ -26,9 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from derivation import NumericModel
-
-from .signals import block, solve, vec
+from ..derivation import NumericModel
+from .ports import block, solve, vec
 
 
 def force_controller(model: NumericModel, Kf, K0, K1, *, loop: str = "exact",

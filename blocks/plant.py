@@ -24,16 +24,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from derivation import NumericModel
-
-from .signals import block, solve, vec
+from ..derivation import NumericModel
+from .ports import block, solve, vec
 
 
 class PlantCore:
     """The plant's numerics, shared by its update and output functions.
 
     The terms are memoized on the identity of the state array (and alpha, beta):
-    the compiled diagram (:mod:`blocks.evaluate`) hands the output and the update
+    the compiled diagram (:mod:`posforce.simulation.evaluate`) hands the output and the update
     function the same array object within one right-hand-side call, so the model
     is evaluated once per call; any other caller simply recomputes.
     """

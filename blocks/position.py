@@ -18,9 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from derivation import NumericModel
-
-from .signals import block, index, vec
+from ..derivation import NumericModel
+from .ports import block, index, vec
 
 
 def position_controller(model: NumericModel, Kp, Kd, Lambda, *, adaptive: bool = False,

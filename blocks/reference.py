@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from derivation import NumericModel
-
-from .signals import block, index, solve, vec
+from ..derivation import NumericModel
+from ..errors import IntegrationError
+from .ports import block, index, solve, vec
 
 
 class ReferenceCore:
@@ -50,7 +50,7 @@ class ReferenceCore:
                 break
             q[self.cons_q] -= solve(dphi, phi)
         else:
-            raise RuntimeError("reference: the desired zeta_d leaves the constraint's reach")
+            raise IntegrationError("reference: the desired zeta_d leaves the constraint's reach")
         w = np.empty(4)
         w[self.free] = z
         w[self.cons] = q[self.cons_q]

@@ -13,7 +13,7 @@ Params  : sensor_tau
 
 from __future__ import annotations
 
-from .signals import block, vec
+from .ports import block, vec
 
 
 def force_sensor(k: int = 1, tau: float = 1e-3, name: str = "sensor"):

@@ -10,6 +10,7 @@ from types import ModuleType
 
 import numpy as np
 
+from ..errors import ModelError
 from . import codegen
 from .parameters import (
     LUMPED_NAMES,
@@ -71,7 +72,7 @@ class NumericModel:
         values.update(lumped(self.params))
         for key, value in (lumped_override or {}).items():
             if key not in LUMPED_NAMES:
-                raise ValueError(f"unknown lumped parameter {key!r}")
+                raise ModelError(f"unknown lumped parameter {key!r}")
             values[key] = float(value)
         self.values = values
         self.p = np.array([values[n] for n in VECTOR_NAMES], dtype=float)
@@ -88,7 +89,7 @@ class NumericModel:
         lump = {k: v for k, v in overrides.items() if k in LUMPED_NAMES}
         other = set(overrides) - set(phys) - set(lump)
         if other:
-            raise ValueError(f"unknown parameter {sorted(other)[0]!r}")
+            raise ModelError(f"unknown parameter {sorted(other)[0]!r}")
         params = dict(self.params, **phys)
         return NumericModel(params, self.inputs, lump or None)
 
@@ -157,7 +158,7 @@ class NumericModel:
                     break
                 if np.max(np.abs(phi)) < tol:
                     if abs(np.linalg.det(dphi)) < 1e-6:
-                        raise ValueError(
+                        raise ModelError(
                             "constraint: reached only where d phi / d q_2r is singular "
                             f"({self._constraint_text()})"
                         )
@@ -167,7 +168,7 @@ class NumericModel:
                 except np.linalg.LinAlgError:
                     break
                 q[idx] -= step
-        raise ValueError(f"constraint: the arm cannot reach {self._constraint_text()}")
+        raise ModelError(f"constraint: the arm cannot reach {self._constraint_text()}")
 
     def _constraint_text(self) -> str:
         vals = ", ".join(f"{k}={v:g}" for k, v in self.params.items() if k in ("l1", "l2"))

@@ -10,6 +10,8 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from ..errors import ModelError
+
 #: the physical parameters, in the order of the numeric parameter vector
 PARAM_NAMES: tuple[str, ...] = ("m1", "m2", "mc", "Ic", "l1", "l2", "l", "r", "d", "e", "g")
 #: lumped parameters appended to the parameter vector
@@ -49,19 +51,19 @@ def validate_params(params: Mapping[str, float] | None) -> dict[str, float]:
     out = dict(DEFAULT_PARAMS)
     for key, value in (params or {}).items():
         if key not in DEFAULT_PARAMS:
-            raise ValueError(f"unknown parameter {key!r} (known: {', '.join(PARAM_NAMES)})")
+            raise ModelError(f"unknown parameter {key!r} (known: {', '.join(PARAM_NAMES)})")
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ValueError(f"parameter {key} must be a number, got {value!r}")
+            raise ModelError(f"parameter {key} must be a number, got {value!r}")
         value = float(value)
         if not math.isfinite(value):
-            raise ValueError(f"parameter {key} must be finite, got {value!r}")
+            raise ModelError(f"parameter {key} must be finite, got {value!r}")
         if key == "e" and value == 0.0:
-            raise ValueError("parameter e = 0: the guidance point is singular (det R = -l/(2e))")
+            raise ModelError("parameter e = 0: the guidance point is singular (det R = -l/(2e))")
         if key == "d":
             if value < 0:
-                raise ValueError(f"parameter d ({_KIND[key]}) must be >= 0, got {value!r}")
+                raise ModelError(f"parameter d ({_KIND[key]}) must be >= 0, got {value!r}")
         elif value <= 0:
-            raise ValueError(f"parameter {key} ({_KIND[key]}) must be positive, got {value!r}")
+            raise ModelError(f"parameter {key} ({_KIND[key]}) must be positive, got {value!r}")
         out[key] = value
     return out
 
@@ -93,7 +95,7 @@ class ModelInputs:
                 object.__setattr__(self, name, tuple(value))
         bad = [u for u in self.unknowns if u not in VECTOR_NAMES]
         if bad:
-            raise ValueError(f"unknown parameter to estimate: {bad[0]!r}")
+            raise ModelError(f"unknown parameter to estimate: {bad[0]!r}")
 
     def as_dict(self) -> dict:
         return {

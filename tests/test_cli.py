@@ -1,4 +1,4 @@
-"""The ``posforce`` command end to end, in subprocesses (``python -m posforce_cli``).
+"""The ``posforce`` command end to end, in subprocesses (``python -m posforce.cli``).
 
 Bad input: one line on stderr, exit status 2, no traceback, nothing written.
 ``simulate`` on a short scenario: JSON summary, recordings, figures, overwrite
@@ -23,8 +23,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rerun as rr
+from posforce.recording.reader import check_recording, read_recording
 
-from blocks.inspect import RecordingError, check_recording, read_recording
+from posforce.errors import RecordingError
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parent / "data"
@@ -57,7 +58,7 @@ def _env() -> dict[str, str]:
 
 def posforce(*args, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "posforce_cli", *map(str, args)],
+        [sys.executable, "-m", "posforce", *map(str, args)],
         cwd=cwd, env=_env(), capture_output=True, text=True, timeout=timeout,
     )
 
@@ -252,9 +253,10 @@ def test_inspect_agrees_with_simulate(simulated, case):
 @pytest.fixture(scope="module")
 def recorded_run(tmp_path_factory):
     """An adaptive run simulated in this process and recorded, with its RunResult."""
-    from blocks.recording import open_recording, static_metadata
-    from blocks.runner import simulate
-    from blocks.scenario import load_scenario
+    from posforce.recording.schema import static_metadata
+    from posforce.recording.writer import open_recording
+    from posforce.simulation.runner import simulate
+    from posforce.simulation.scenario import load_scenario
 
     was_strict = rr.strict_mode()
     rr.set_strict_mode(True)
@@ -316,7 +318,7 @@ _DEFAULT_SIGINT = (
 def test_sigint_stops_a_real_run_and_keeps_its_recording(tmp_path):
     shutil.copy(INTERRUPT, tmp_path / "interrupt.toml")
     path = tmp_path / "out" / "adaptive.rrd"
-    argv = [sys.executable, "-m", "posforce_cli", "simulate", "--scenario", "interrupt.toml",
+    argv = [sys.executable, "-m", "posforce", "simulate", "--scenario", "interrupt.toml",
             "--case", "adaptive", "--out", "out"]
     proc = subprocess.Popen(
         [sys.executable, "-c", _DEFAULT_SIGINT, *argv],

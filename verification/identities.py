@@ -114,7 +114,7 @@ def format_results(results: Sequence[CheckResult]) -> str:
 @lru_cache(maxsize=1)
 def default_model():
     """The derived symbolic model (built once per process)."""
-    from derivation.model import symbolic_model
+    from ..derivation.model import symbolic_model
 
     return symbolic_model()
 
@@ -217,7 +217,7 @@ def prove_zero(matrix: sp.MatrixBase, budget: float = SYMBOLIC_BUDGET) -> tuple[
 
 # =============================================================== numeric sampling
 def _zr_symbols(model):
-    from derivation import model as model_module
+    from ..derivation import model as model_module
 
     return (getattr(model, "zr_d", model_module.zr_d), getattr(model, "zr_dd", model_module.zr_dd))
 

@@ -33,8 +33,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import sympy as sp
 
-from derivation import paper, robot
-from derivation.lagrange import time_derivative
+from ..derivation import paper, robot
+from ..derivation.lagrange import time_derivative
 
 AGREES = "agrees"
 DIFFERS = "differs"
@@ -712,7 +712,7 @@ def run_paper_check(model=None, printed: Mapping[str, Mapping[str, sp.Expr]] | N
         (default: that transcription); missing equations fall back to it.
     unicycle : the model in the basis eta = (v, omega), for (46) (default: derived).
     """
-    from derivation.model import symbolic_model
+    from ..derivation.model import symbolic_model
 
     model = model or symbolic_model()
     unicycle = unicycle or symbolic_model(auxiliary="unicycle")

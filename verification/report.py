@@ -16,9 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from blocks.runner import simulate
-from blocks.scenario import Scenario
-
+from ..simulation.runner import simulate
+from ..simulation.scenario import Scenario
 from . import theorems
 
 

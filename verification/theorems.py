@@ -1,6 +1,6 @@
 """The paper's theorems (sections 3-4) checked on simulated runs.
 
-Each check takes a :class:`blocks.runner.RunResult` (and, where the theorem
+Each check takes a :class:`posforce.simulation.runner.RunResult` (and, where the theorem
 needs the gains or the model, the scenario the theorem is *claimed* for) and
 returns a :class:`TheoremResult`: the name, the equation, whether it holds, the
 measured numbers and a one-paragraph account.
@@ -61,12 +61,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import linalg, optimize
 
-from blocks.diagram import model_for
-from blocks.plant import PlantCore
-from blocks.reference import ReferenceCore
-from blocks.runner import RunResult, simulate
-from blocks.scenario import Scenario
-from blocks.signals import as_matrix
+from ..blocks.plant import PlantCore
+from ..blocks.ports import as_matrix
+from ..blocks.reference import ReferenceCore
+from ..simulation.diagram import model_for
+from ..simulation.runner import RunResult, simulate
+from ..simulation.scenario import Scenario
 
 # ---------------------------------------------------------------------- results
 

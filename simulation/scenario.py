@@ -1,7 +1,8 @@
 """A simulation scenario: physical parameters, gains, reference, initial state, solver.
 
 The paper's scenario (section 5 with CONVENTIONS.md's defaults) is
-``paper_scenario()`` and ships as ``scenarios/paper.toml``.
+``paper_scenario()``, read from the package data ``posforce/scenarios/paper.toml``
+(``load_scenario()`` with no path); the dataclass defaults below hold the same values.
 
 Scenario files are TOML::
 
@@ -41,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from derivation.parameters import (
+from ..derivation.parameters import (
     DEFAULT_CONSTRAINED,
     DEFAULT_CONSTRAINT,
     DEFAULT_PARAMS,
@@ -50,6 +51,7 @@ from derivation.parameters import (
     VECTOR_NAMES,
     validate_params,
 )
+from ..errors import ScenarioError
 
 
 def _values_equal(a, b) -> bool:
@@ -154,10 +156,6 @@ class Scenario:
 
 
 # ====================================================================== reading
-
-class ScenarioError(ValueError):
-    """A scenario file or mapping that cannot be used; the message is one line."""
-
 
 #: the keys of each table (and the order in which scenario_to_dict writes them)
 TABLES: dict[str, tuple[str, ...]] = {
@@ -589,7 +587,7 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", source_text: str =
 
 def _check_reachable(s: Scenario, reader: _Reader) -> None:
     """The arm must reach phi = 0 where d phi / d q_2r is regular (numeric model)."""
-    from derivation import ModelInputs, numeric_model
+    from ..derivation import ModelInputs, numeric_model
 
     phi = s.constraint[0] if len(s.constraint) == 1 else list(s.constraint)
     where = reader.where("constraint", "phi", phi)
@@ -657,8 +655,46 @@ def parse_scenario(text: str, name: str = "<string>", check_constraint: bool = T
                               check_constraint=check_constraint)
 
 
-def load_scenario(path: str | Path, check_constraint: bool = True) -> Scenario:
-    """A validated Scenario read from a TOML file (its text kept in source_text)."""
+#: the scenario files shipped in the package (``posforce.scenarios``), by name
+PACKAGE_SCENARIOS: tuple[str, ...] = ("paper",)
+
+
+def packaged_scenario_text(name: str = "paper") -> tuple[str, str]:
+    """The text of a scenario file shipped with posforce, and its label for messages.
+
+    Read with :mod:`importlib.resources`; a missing file is an error, never a
+    silent fallback to built-in values.
+    """
+    from importlib import resources
+
+    if name not in PACKAGE_SCENARIOS:
+        raise ScenarioError(f"scenario {name!r}: not a packaged scenario "
+                            f"(known: {', '.join(PACKAGE_SCENARIOS)})")
+    resource = resources.files("posforce.scenarios").joinpath(f"{name}.toml")
+    try:
+        text = resource.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"scenario posforce.scenarios/{name}.toml: cannot read the "
+                            f"packaged file ({exc})".replace("\n", " ")) from None
+    return text, f"{name}.toml"
+
+
+def load_scenario(path: str | Path | None = None, check_constraint: bool = True) -> Scenario:
+    """A validated Scenario read from a TOML file (its text kept in source_text).
+
+    Parameters
+    ----------
+    path : a scenario file; None for the paper's scenario as shipped in the package
+        (``posforce/scenarios/paper.toml``, read byte for byte).
+
+    Raises
+    ------
+    ScenarioError
+        one line naming the file, the key and the value.
+    """
+    if path is None:
+        text, label = packaged_scenario_text("paper")
+        return parse_scenario(text, label, check_constraint=check_constraint)
     try:
         text = Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
@@ -668,8 +704,8 @@ def load_scenario(path: str | Path, check_constraint: bool = True) -> Scenario:
 
 
 def paper_scenario() -> Scenario:
-    """The paper's scenario (section 5) with CONVENTIONS.md's defaults."""
-    return Scenario()
+    """The paper's scenario (section 5 with the project's defaults), from the packaged file."""
+    return load_scenario(None)
 
 
 # ====================================================================== recording
@@ -719,6 +755,7 @@ def scenario_to_dict(s: Scenario) -> dict:
 
 __all__ = [
     "DEFAULT_CONSTRAINED", "DEFAULT_CONSTRAINT", "FORCE_LOOPS", "Gains", "METHODS",
-    "Reference", "Scenario", "ScenarioError", "TABLES", "load_scenario", "paper_scenario",
+    "PACKAGE_SCENARIOS", "Reference", "Scenario", "ScenarioError", "TABLES", "load_scenario",
+    "packaged_scenario_text", "paper_scenario",
     "parse_scenario", "scenario_from_dict", "scenario_to_dict",
 ]

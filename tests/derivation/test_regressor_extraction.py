@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import pytest
 import sympy as sp
-
-from derivation.model import symbolic_model, zr_d, zr_dd
-from derivation.regressor import NotLinearError, linear_parametrization
+from posforce.derivation.model import symbolic_model, zr_d, zr_dd
+from posforce.derivation.regressor import NotLinearError, linear_parametrization
 
 
 def test_the_inertia_of_link_2_is_a_linear_unknown():

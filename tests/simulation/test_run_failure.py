@@ -6,11 +6,11 @@ import subprocess
 import sys
 
 import numpy as np
-
-from blocks.inspect import check_recording, read_recording
-from blocks.recording import open_recording, static_metadata
-from blocks.runner import simulate
-from blocks.scenario import paper_scenario
+from posforce.recording.reader import check_recording, read_recording
+from posforce.recording.schema import static_metadata
+from posforce.recording.writer import open_recording
+from posforce.simulation.runner import simulate
+from posforce.simulation.scenario import paper_scenario
 
 
 def test_a_diverging_loop_fails_and_keeps_its_completed_segments(tmp_path):
@@ -42,7 +42,7 @@ def test_the_cli_reports_a_failed_run_in_one_line_with_exit_1(tmp_path):
     bad = tmp_path / "violent.toml"
     # a valid but absurd adaptation gain: the estimate runs away at once
     bad.write_text("[gains]\nGamma = 1e9\n[simulation]\nhorizon = 1.0\n")
-    proc = subprocess.run([sys.executable, "-m", "posforce_cli", "simulate", "--scenario",
+    proc = subprocess.run([sys.executable, "-m", "posforce", "simulate", "--scenario",
                            str(bad), "--case", "adaptive", "--out", str(tmp_path / "out"),
                            "--no-figures"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 1

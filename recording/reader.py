@@ -1,7 +1,7 @@
 """Read a run's ``.rrd`` recording back, check it, and print its summary table.
 
 :func:`read_recording` rebuilds ``(t, signals, static)`` in the data contract's
-shapes (see :mod:`blocks.summary`) from the entities of :mod:`blocks.recording`;
+shapes (see :mod:`posforce.report.summary`) from the entities of :mod:`posforce.recording.writer`;
 :func:`check_recording` lists what is wrong with it; :func:`inspect_main` is
 ``posforce inspect``.
 """
@@ -16,14 +16,16 @@ from pathlib import Path
 
 import numpy as np
 
-from blocks.recording import (
+from ..errors import RecordingError
+from ..report.summary import format_summary
+from ..simulation.metrics import summarize
+from .schema import (
     SCALAR_ENTITIES,
     TIMELINE,
     VECTOR_ENTITIES,
     WORLD_ENTITIES,
     adaptation_entities,
 )
-from blocks.summary import format_summary, summarize
 
 #: signals rebuilt from the scalar entities: name -> number of columns
 _SCALAR_SIGNALS = {
@@ -36,10 +38,6 @@ _SCALAR_SIGNALS = {
     "u_f": 1,
     "V": 1,
 }
-
-
-class RecordingError(Exception):
-    """The file is missing or is not a readable recording."""
 
 
 def _sort_key(rb) -> np.ndarray:
@@ -124,7 +122,7 @@ def _json_doc(static: dict[str, dict], entity: str) -> dict | None:
 
 
 def read_recording(path: str | Path) -> tuple[np.ndarray, dict[str, np.ndarray], dict]:
-    """``(t, signals, static)`` of a recording made by :class:`blocks.recording.Recorder`.
+    """``(t, signals, static)`` of a recording made by :class:`posforce.recording.writer.Recorder`.
 
     ``t`` is in seconds (rounded to the nanoseconds Rerun stores); ``signals`` holds
     every signal of the data contract that was recorded (not the drawing points);

@@ -4,7 +4,7 @@ python-control's own evaluation of an interconnected system iterates every
 block's output function (feedthrough depth + 2) times per right-hand-side
 call.  :class:`CompiledDiagram` reads the same system's connection map once,
 orders the blocks by their declared feedthrough (``block.feedthrough``, see
-:func:`blocks.signals.block`) and then evaluates each block's output function
+:func:`posforce.blocks.ports.block`) and then evaluates each block's output function
 exactly once per call, gathering its inputs with precomputed index arrays.
 The blocks' own ``updfcn``/``outfcn`` are called with the same merged
 parameter dict python-control would pass, so both paths compute the same
@@ -16,15 +16,8 @@ from __future__ import annotations
 import control as ct
 import numpy as np
 
-from .signals import index
-
-
-class AlgebraicLoopError(ValueError):
-    """The declared feedthrough of the blocks forms a cycle."""
-
-
-class BudgetExceeded(RuntimeError):
-    """More right-hand-side evaluations than :attr:`CompiledDiagram.budget` allows."""
+from ..blocks.ports import index
+from ..errors import AlgebraicLoopError, BudgetExceeded
 
 
 class CompiledDiagram:

@@ -24,7 +24,7 @@ def block(
 ) -> ct.NonlinearIOSystem:
     """A ``control.nlsys`` that also declares whether its outputs depend on its inputs.
 
-    ``feedthrough`` is what the diagram evaluator (:mod:`blocks.evaluate`) uses
+    ``feedthrough`` is what the diagram evaluator (:mod:`posforce.simulation.evaluate`) uses
     to order the blocks; a block declared without feedthrough must compute its
     outputs from (t, x) only.
     """

@@ -15,17 +15,16 @@ from dataclasses import dataclass, field
 import control as ct
 import numpy as np
 
-from derivation import ModelInputs, NumericModel, numeric_model
-
-from .adaptation import adaptation_law
-from .allocation import allocation
-from .force import force_controller
-from .plant import contact_force, plant
-from .position import position_controller
-from .reference import reference
+from ..blocks.adaptation import adaptation_law
+from ..blocks.allocation import allocation
+from ..blocks.force import force_controller
+from ..blocks.plant import contact_force, plant
+from ..blocks.ports import as_matrix, vec
+from ..blocks.position import position_controller
+from ..blocks.reference import reference
+from ..blocks.sensor import force_sensor
+from ..derivation import ModelInputs, NumericModel, numeric_model
 from .scenario import Scenario
-from .sensor import force_sensor
-from .signals import as_matrix, vec
 
 CASES = ("nonadaptive", "adaptive")
 

@@ -2,7 +2,7 @@
 
 The horizon is integrated by one adaptive solver (scipy's ``RK45``, ``LSODA``,
 ... stepped by hand, exactly as ``solve_ivp`` does) over the compiled diagram
-(:mod:`blocks.evaluate`).  Output points on a uniform grid come from the
+(:mod:`posforce.simulation.evaluate`).  Output points on a uniform grid come from the
 solver's dense output; every ``horizon / segments`` seconds of simulated time
 the new points are traced (all block outputs, the Lyapunov function, the
 drawing points) and handed to the recorder, so a run stopped midway keeps
@@ -19,11 +19,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import integrate
 
+from ..blocks.ports import as_matrix
+from ..errors import BudgetExceeded, IntegrationError
 from .diagram import Diagram, build_diagram
-from .evaluate import BudgetExceeded, CompiledDiagram
+from .evaluate import CompiledDiagram
+from .metrics import summarize
 from .scenario import Scenario
-from .signals import as_matrix
-from .summary import summarize
 
 SOLVERS = {
     "RK45": integrate.RK45, "RK23": integrate.RK23, "DOP853": integrate.DOP853,
@@ -119,7 +120,7 @@ def simulate(
     Parameters
     ----------
     recorder : object with ``log_segment(t, signals)`` and ``finish(extra)``
-        (see :mod:`blocks.recording`), or None.
+        (see :mod:`posforce.recording.writer`), or None.
     progress : draw a progress bar on stderr (default: when stderr is a terminal).
     force_loop : override of the scenario's force loop ("exact" or "sensor").
     """
@@ -179,16 +180,16 @@ def simulate(
             compiled.budget = min(compiled.nfev + MAX_EVALS_PER_STEP, MAX_EVALS)
             msg = solver.step()
             if solver.status == "failed":
-                raise RuntimeError(f"solver failed at t = {solver.t:.4g} s: {msg}")
+                raise IntegrationError(f"solver failed at t = {solver.t:.4g} s: {msg}")
             t_new = solver.t
             # a diverging closed loop (e.g. gains of the wrong sign) would otherwise
             # shrink the step forever
             if not np.all(np.isfinite(solver.y)) or np.max(np.abs(solver.y)) > MAX_STATE:
-                raise RuntimeError(f"the state diverged at t = {t_new:.4g} s "
+                raise IntegrationError(f"the state diverged at t = {t_new:.4g} s "
                                    f"(|x| > {MAX_STATE:g})")
             tiny_steps = tiny_steps + 1 if (solver.step_size or 0.0) < min_step else 0
             if tiny_steps > 100:
-                raise RuntimeError(f"the solver's step collapsed below {min_step:g} s "
+                raise IntegrationError(f"the solver's step collapsed below {min_step:g} s "
                                    f"at t = {t_new:.6g} s (diverging or too stiff)")
             hi = np.searchsorted(grid, t_new, side="right")
             if hi > next_grid:
@@ -209,7 +210,9 @@ def simulate(
     except BudgetExceeded as exc:
         status, message = "failed", (f"the integration stalled ({exc}): the closed loop "
                                      f"diverges or is too stiff for {scenario.method}")
-    except (RuntimeError, ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
+    except (IntegrationError, np.linalg.LinAlgError) as exc:
+        # the run's own failures and a singular matrix at a diverging state; anything
+        # else is a programming error and propagates
         status, message = "failed", str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     finally:
         if status == "completed":

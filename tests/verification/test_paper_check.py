@@ -4,21 +4,13 @@ correction the check names for each difference."""
 
 from __future__ import annotations
 
-import sys
 import time
-from pathlib import Path
 
 import pytest
 import sympy as sp
-
-# plain `pytest` does not put the project root on sys.path (no conftest, no pythonpath)
-_ROOT = str(Path(__file__).resolve().parents[1])
-if _ROOT not in sys.path:
-    sys.path.insert(0, _ROOT)
-
-from derivation import paper, robot  # noqa: E402
-from derivation.model import symbolic_model  # noqa: E402
-from verification.paper_check import (  # noqa: E402
+from posforce.derivation import paper, robot
+from posforce.derivation.model import symbolic_model
+from posforce.verification.paper_check import (
     AGREES,
     DIFFERS,
     Row,

@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import pytest
 import sympy as sp
-
-from verification import identities as ids
+from posforce.verification import identities as ids
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +57,7 @@ def test_semidefinite_check_rejects_Q_with_a_negative_diagonal_entry(M):
 
 
 def test_semidefinite_check_rejects_wheels_that_have_inertia(M):
-    from derivation.robot import mc, r
+    from posforce.derivation.robot import mc, r
 
     Q = sp.Matrix(M.Q)
     Q[4, 4] = mc * r**2 / 50  # phi_r no longer massless: null space is only phi_l

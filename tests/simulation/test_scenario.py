@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from blocks.scenario import (
+from posforce.derivation.parameters import DEFAULT_PARAMS
+from posforce.simulation.scenario import (
     Gains,
     Reference,
     Scenario,
@@ -22,9 +22,8 @@ from blocks.scenario import (
     scenario_from_dict,
     scenario_to_dict,
 )
-from derivation.parameters import DEFAULT_PARAMS
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PAPER = ROOT / "scenarios" / "paper.toml"
 
 

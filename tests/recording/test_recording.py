@@ -1,4 +1,4 @@
-"""Recording a run to .rrd and reading it back (blocks.recording, blocks.inspect)."""
+"""Recording a run to .rrd and reading it back (posforce.recording.writer and .reader)."""
 
 from __future__ import annotations
 
@@ -12,14 +12,17 @@ import time
 from pathlib import Path
 
 import numpy as np
+import posforce.recording.schema as schema
+import posforce.recording.writer as recording
 import pytest
 import rerun as rr
+from posforce.recording.reader import check_recording, inspect_main, read_recording
+from posforce.recording.schema import entity_paths
+from posforce.recording.writer import open_recording
 
-import blocks.recording as recording
-from blocks.inspect import check_recording, inspect_main, read_recording
-from blocks.recording import entity_paths, open_recording, synthetic_run
+from tests.doubles import synthetic_run
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(autouse=True)
@@ -64,7 +67,7 @@ def test_round_trip(tmp_path, adaptive):
     assert meta["entities"] == entity_paths(static["unknowns"])
     for path in entity_paths(static["unknowns"]):
         documented = "/adaptation/<name>_hat" if path.startswith("/adaptation/") else path
-        assert f"``{documented}``" in recording.__doc__, path
+        assert f"``{documented}``" in schema.__doc__, path
     # static metadata
     assert meta["case"] == static["case"]
     assert meta["params"] == static["params"]
@@ -77,7 +80,8 @@ def test_round_trip(tmp_path, adaptive):
 
 
 def test_summary_matches_simulate(tmp_path, capsys):
-    from blocks.summary import format_summary, summarize
+    from posforce.report.summary import format_summary
+    from posforce.simulation.metrics import summarize
 
     extra = {"integration_wall_s": 0.5, "rhs_evaluations": 1234}
     rec, segs, static = _record(tmp_path / "adaptive.rrd", adaptive=True, extra=extra)
@@ -158,7 +162,7 @@ def test_connect_without_viewer_does_not_block(tmp_path):
 
 
 def test_connect_streams_to_a_listening_server_that_goes_away(tmp_path):
-    from blocks.snapshot import _viewer_executable
+    from posforce.recording.snapshot import _viewer_executable
 
     exe = _viewer_executable()
     if exe is None:
@@ -205,7 +209,8 @@ _WRITER = textwrap.dedent(
     """
     import sys, time
     sys.path.insert(0, {root!r})
-    from blocks.recording import open_recording, synthetic_run
+    from posforce.recording.writer import open_recording
+    from tests.doubles import synthetic_run
     segs, static = synthetic_run(2000, 50, t_end=50.0)
     rec = open_recording({path!r}, "nonadaptive", static)
     for k, (t, sig) in enumerate(segs):

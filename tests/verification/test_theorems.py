@@ -12,14 +12,13 @@ import dataclasses
 import math
 
 import numpy as np
+import posforce.simulation.diagram
 import pytest
-
-import blocks.diagram
-from blocks.allocation import allocation
-from blocks.runner import simulate
-from blocks.scenario import Reference, paper_scenario
-from blocks.signals import block, vec
-from verification import theorems as T
+from posforce.blocks.allocation import allocation
+from posforce.blocks.ports import block, vec
+from posforce.simulation.runner import simulate
+from posforce.simulation.scenario import Reference, paper_scenario
+from posforce.verification import theorems as T
 
 PAPER = paper_scenario()
 
@@ -303,8 +302,8 @@ def _leaky_allocation(model, name="allocation"):
 
 
 def test_loop_check_catches_force_control_leaking_into_position(monkeypatch):
-    assert blocks.diagram.allocation is allocation
-    monkeypatch.setattr(blocks.diagram, "allocation", _leaky_allocation)
+    assert posforce.simulation.diagram.allocation is allocation
+    monkeypatch.setattr(posforce.simulation.diagram, "allocation", _leaky_allocation)
     res = T.loop_choice_invariance(PAPER, horizon=2.0)
     assert not res.holds, str(res)
     assert res.measured["relative_difference"] > 3e-4

@@ -12,8 +12,7 @@ import re
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from derivation import numeric_model
+from posforce.derivation import numeric_model
 
 SETTINGS = settings(max_examples=40, deadline=None)
 #: step of the central finite differences (error O(h^2), round-off O(eps / h))

@@ -1,7 +1,7 @@
-"""The closed loop as a python-control diagram (blocks.diagram) and its evaluation.
+"""The closed loop as a python-control diagram (posforce.simulation.diagram) and its evaluation.
 
 Same blocks in both cases, every input wired, the compiled schedule
-(blocks.evaluate) equal to python-control's own evaluation, algebraic loops
+(posforce.simulation.evaluate) equal to python-control's own evaluation, algebraic loops
 refused by name, the two force loops alike, and the adaptation law with and
 without parameter projection.
 """
@@ -14,14 +14,15 @@ from pathlib import Path
 import control as ct
 import numpy as np
 import pytest
+from posforce.blocks.ports import block
+from posforce.simulation.diagram import build_diagram
+from posforce.simulation.evaluate import CompiledDiagram
+from posforce.simulation.runner import simulate
+from posforce.simulation.scenario import load_scenario
 
-from blocks.diagram import build_diagram
-from blocks.evaluate import AlgebraicLoopError, CompiledDiagram
-from blocks.runner import simulate
-from blocks.scenario import load_scenario
-from blocks.signals import block
+from posforce.errors import AlgebraicLoopError
 
-SHORT = Path(__file__).resolve().parent / "data" / "short.toml"
+SHORT = Path(__file__).resolve().parents[1] / "data" / "short.toml"
 BASE = ["plant", "reference", "position", "force", "allocation", "contact"]
 VARIANTS = [("nonadaptive", "exact"), ("nonadaptive", "sensor"), ("adaptive", "exact"),
             ("adaptive", "sensor")]

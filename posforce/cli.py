@@ -10,7 +10,9 @@
 
 Bad input gets one line on stderr and exit status 2; a run stopped by Ctrl-C
 exits 130 and one that fails midway exits 1, both keeping what they recorded.
-Set POSFORCE_DEBUG=1 for tracebacks.
+Errors are :class:`posforce.errors.PosforceError`s, mapped to exit codes here;
+anything else is a programming error and surfaces as a traceback.  Set
+POSFORCE_DEBUG=1 for the traceback of a PosforceError too.
 """
 
 from __future__ import annotations
@@ -21,18 +23,12 @@ import os
 import sys
 from pathlib import Path
 
-EXIT_BAD_INPUT = 2
-EXIT_FAILED = 1
-EXIT_INTERRUPTED = 130
-
-
-class UsageError(Exception):
-    """Bad input: reported in one line, exit status 2."""
+from .errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, PosforceError, UsageError
 
 
 # ------------------------------------------------------------------ verify
 def cmd_verify(args) -> int:
-    from verification import identities, paper_check
+    from .verification import identities, paper_check
 
     results = identities.run_all()
     rows = paper_check.run_paper_check()
@@ -56,17 +52,10 @@ def cmd_verify(args) -> int:
 
 # ------------------------------------------------------------------ simulate
 def _load_scenario(path: str | None):
-    from blocks.scenario import ScenarioError, load_scenario, paper_scenario
+    """The scenario file given, or the packaged paper scenario (ScenarioError: exit 2)."""
+    from .simulation.scenario import load_scenario
 
-    if path is None:
-        default = Path(__file__).resolve().parent / "scenarios" / "paper.toml"
-        if default.exists():
-            return load_scenario(default)
-        return paper_scenario()
-    try:
-        return load_scenario(path)
-    except ScenarioError as exc:
-        raise UsageError(str(exc)) from None
+    return load_scenario(path)
 
 
 def cmd_simulate(args) -> int:
@@ -81,15 +70,16 @@ def cmd_simulate(args) -> int:
         raise UsageError(f"--out {out}: cannot create the directory "
                          f"({exc.strerror or type(exc).__name__})") from None
 
-    from blocks.runner import simulate
-    from blocks.summary import format_summary
+    from .report.summary import format_summary
+    from .simulation.runner import simulate
 
     runs = {}
     code = 0
     for case in cases:
         recorder = None
         if not args.no_record:
-            from blocks.recording import open_recording, static_metadata
+            from .recording.schema import static_metadata
+            from .recording.writer import open_recording
 
             recorder = open_recording(out / f"{case}.rrd", case, static_metadata(scenario, case),
                                       spawn=args.spawn, connect=args.connect, force=args.force)
@@ -105,7 +95,7 @@ def cmd_simulate(args) -> int:
             break
     summaries = {case: run.summary for case, run in runs.items()}
     if code == 0 and not args.no_figures:
-        from blocks.figures import paper_figures
+        from .report.figures import paper_figures
 
         paths = paper_figures(runs, out)
         for s in summaries.values():
@@ -122,7 +112,7 @@ def cmd_simulate(args) -> int:
 
 # ------------------------------------------------------------------ theorems
 def cmd_theorems(args) -> int:
-    from verification.report import run_theorems, theorem_figure
+    from .verification.report import run_theorems, theorem_figure
 
     scenario = _load_scenario(args.scenario)
     out = Path(args.out) if args.out else Path("logs")
@@ -155,21 +145,17 @@ def cmd_theorems(args) -> int:
 
 # ------------------------------------------------------------------ inspect / snapshot
 def cmd_inspect(args) -> int:
-    from blocks.inspect import inspect_main
+    from .recording.reader import inspect_main
 
     return inspect_main(args.file, as_json=args.json)
 
 
 def cmd_snapshot(args) -> int:
-    from blocks.snapshot import SnapshotError, snapshot
+    from .recording.snapshot import snapshot
 
     if not Path(args.file).exists():
         raise UsageError(f"no such recording: {args.file}")
-    try:
-        path = snapshot(args.file, args.time, args.output)
-    except SnapshotError as exc:
-        print(f"posforce snapshot: {exc}", file=sys.stderr)
-        return EXIT_FAILED
+    path = snapshot(args.file, args.time, args.output)
     print(f"wrote {path}")
     return 0
 
@@ -191,7 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="run the paper's scenario (both cases by default)")
     p.add_argument("--case", choices=("nonadaptive", "adaptive", "both"), default="both")
     p.add_argument("--scenario", metavar="FILE",
-                   help="scenario TOML (default: scenarios/paper.toml)")
+                   help="scenario TOML (default: the packaged paper.toml)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--out", metavar="DIR",
                    help="directory of recordings and figures (default logs/)")
@@ -206,7 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("theorems", help="check the paper's theorems along trajectories")
     p.add_argument("--scenario", metavar="FILE",
-                   help="scenario TOML (default: scenarios/paper.toml)")
+                   help="scenario TOML (default: the packaged paper.toml)")
     p.add_argument("--out", metavar="DIR", help="directory of theorems.png (default logs/)")
     p.add_argument("--json", action="store_true", help="the results as JSON")
     p.set_defaults(func=cmd_theorems)
@@ -228,26 +214,19 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except UsageError as exc:
-        print(f"posforce {args.command}: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    except PosforceError as exc:
+        if os.environ.get("POSFORCE_DEBUG"):
+            raise
+        kind = "error: " if exc.exit_code == EXIT_BAD_INPUT else ""
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"posforce {args.command}: {kind}{first}", file=sys.stderr)
+        return exc.exit_code
     except KeyboardInterrupt:
         print(f"posforce {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except BrokenPipeError:  # e.g. `posforce inspect F --json | head`
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except ValueError as exc:
-        if os.environ.get("POSFORCE_DEBUG"):
-            raise
-        print(f"posforce {args.command}: error: {str(exc).splitlines()[0]}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except Exception as exc:  # noqa: BLE001 - one line, never a traceback
-        if os.environ.get("POSFORCE_DEBUG"):
-            raise
-        print(f"posforce {args.command}: {type(exc).__name__}: {exc}".splitlines()[0],
-              file=sys.stderr)
-        return EXIT_FAILED
 
 
 if __name__ == "__main__":

@@ -1,19 +1,20 @@
-"""A PNG of a recording from Rerun's own viewer, headless (blocks.snapshot)."""
+"""A PNG of a recording from Rerun's own viewer, headless (posforce.recording.snapshot)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import rerun as rr
-
-from blocks.recording import open_recording, synthetic_run
-from blocks.snapshot import (
+from posforce.recording.snapshot import (
     INSTALL_HINT,
     RendererUnavailable,
     SnapshotError,
     renderer_problem,
     snapshot,
 )
+from posforce.recording.writer import open_recording
+
+from tests.doubles import synthetic_run
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,7 @@
 :func:`snapshot` starts the viewer of the installed ``rerun-sdk`` with
 ``--headless --window-size WxH`` on a free port, drives it through
 ``rerun.experimental.ViewerClient`` (open the file, which carries the blueprint of
-:mod:`blocks.recording`; move the ``sim_time`` cursor; take a screenshot), and stops
+:mod:`posforce.recording.writer`; move the ``sim_time`` cursor; take a screenshot), and stops
 it.  It needs a Vulkan driver; a container without a GPU can use Mesa's software
 rasterizer lavapipe (Debian: ``apt-get install mesa-vulkan-drivers``; see
 ``.ci/install-renderer.sh``).
@@ -22,7 +22,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from blocks.recording import TIMELINE
+from ..errors import RendererUnavailable, SnapshotError
+from .schema import TIMELINE
 
 INSTALL_HINT = "install Debian's mesa-vulkan-drivers (apt-get install mesa-vulkan-drivers)"
 
@@ -41,14 +42,6 @@ _RENDERER_FAILURES = (
     "failed to create wgpu adapter",
     "failed to initialize graphics",
 )
-
-
-class SnapshotError(Exception):
-    """The snapshot could not be taken (message is one line)."""
-
-
-class RendererUnavailable(SnapshotError):
-    """No Vulkan renderer (not even a software one) for the headless viewer."""
 
 
 def vulkan_icds() -> list[str]:

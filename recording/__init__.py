@@ -1,0 +1,1 @@
+"""Recording runs to Rerun: schema, writer, 3D scene, blueprint, reader, snapshot."""

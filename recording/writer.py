@@ -1,0 +1,409 @@
+"""Record a run to a Rerun ``.rrd`` file (and optionally stream it to a viewer).
+
+A run is recorded segment by segment (see :mod:`posforce.simulation.metrics` for the signals);
+:class:`Recorder` writes each segment with ``send_columns`` on the timeline
+``sim_time`` (a duration, seconds) and flushes the file after every segment, so a
+run stopped midway (Ctrl-C included) leaves a readable file up to its last
+completed segment (a Ctrl-C during a segment takes effect once the segment is
+written).  :func:`posforce.recording.reader.read_recording` reads it back.  With ``connect``
+(or ``spawn``) the same data also streams to a Rerun viewer; a viewer that is not
+there, or goes away, costs one line on stderr and the file is written regardless.
+
+The entity paths are listed in :mod:`posforce.recording.schema`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import sys
+import threading
+import uuid
+from collections.abc import Callable, Mapping
+from contextlib import contextmanager
+from pathlib import Path
+from urllib.parse import urlsplit
+
+import numpy as np
+import rerun as rr
+
+from .blueprint import build_blueprint
+from .schema import (
+    _PALETTE,
+    _RECORDED,
+    _SERIES_COLOURS,
+    _SERIES_NAMES,
+    _VECTOR_NAMES,
+    APPLICATION_ID,
+    DRAWING_POINTS,
+    FORMAT_VERSION,
+    SCALAR_ENTITIES,
+    TIMELINE,
+    VECTOR_ENTITIES,
+    adaptation_entities,
+    jsonable,
+)
+from .world import World
+
+
+@contextmanager
+def _sigint_deferred():
+    """Hold a SIGINT back until the block is done, then raise KeyboardInterrupt.
+
+    Only in the main thread and only when Python's default handler is installed
+    (someone else's handler is left alone).
+    """
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):
+        yield
+        return
+    caught: list[int] = []
+    signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    if caught:
+        raise KeyboardInterrupt
+
+
+# --------------------------------------------------------------------------- files
+
+
+def free_path(path: str | os.PathLike, force: bool = False) -> Path:
+    """``path`` itself if it does not exist or ``force``, else ``stem-1.rrd``, ``stem-2.rrd``..."""
+    path = Path(path)
+    if force or not path.exists():
+        return path
+    k = 1
+    while True:
+        candidate = path.with_name(f"{path.stem}-{k}{path.suffix}")
+        if not candidate.exists():
+            return candidate
+        k += 1
+
+
+# ----------------------------------------------------------------------- streaming
+
+
+def viewer_url(connect: str | int) -> tuple[str, str, int]:
+    """Normalize ``connect`` (a URL, ``host:port`` or a port) to (url, host, port)."""
+    text = str(connect).strip()
+    if text.isdigit():
+        host, port = "127.0.0.1", int(text)
+    else:
+        if "://" not in text:
+            text = "rerun+http://" + text
+        parts = urlsplit(text)
+        host = parts.hostname or "127.0.0.1"
+        port = parts.port or 9876
+    return f"rerun+http://{host}:{port}/proxy", host, port
+
+
+def viewer_listening(host: str, port: int, timeout: float = 0.3) -> bool:
+    """True when something accepts TCP connections at host:port."""
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            return True
+    except OSError:
+        return False
+
+
+def _default_notify(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+
+def _markdown(case: str, static: Mapping) -> str:
+    lines = [f"# posforce run: {case}", ""]
+    params = static.get("params") or {}
+    if params:
+        lines += ["## Parameters", "", "| name | value |", "| --- | --- |"]
+        lines += [f"| {k} | {jsonable(v)} |" for k, v in params.items()]
+        lines.append("")
+    for key in ("r", "l"):
+        if key in static and key not in params:
+            lines.append(f"- {key} = {static[key]}")
+    gains = static.get("gains") or {}
+    if gains:
+        lines += ["## Gains", "", "| gain | value |", "| --- | --- |"]
+        lines += [f"| {k} | {jsonable(v)} |" for k, v in gains.items()]
+        lines.append("")
+    lines += ["## Unknown parameters", "", ", ".join(static.get("unknowns") or []) or "none", ""]
+    versions = static.get("versions") or {}
+    if versions:
+        lines += ["## Versions", "", "| package | version |", "| --- | --- |"]
+        lines += [f"| {k} | {v} |" for k, v in versions.items()]
+    return "\n".join(lines)
+
+
+def _as_2d(name: str, value, n: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 1:
+        arr = arr.reshape(-1, 1)
+    if arr.ndim != 2 or arr.shape[0] != n:
+        raise ValueError(f"signal {name!r} has shape {arr.shape}, expected ({n}, dim)")
+    return arr
+
+
+
+# ------------------------------------------------------------------------ recorder
+
+
+class Recorder:
+    """One run recorded to an ``.rrd`` file through its own ``RecordingStream``.
+
+    Use :func:`open_recording` to make one.  ``path`` is the file actually written
+    (a new name is chosen when the requested one exists and ``force`` is false).
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        case: str,
+        static: Mapping,
+        *,
+        spawn: bool = False,
+        connect: str | int | None = None,
+        force: bool = False,
+        rate_3d: float | None = 30.0,
+        force_scale: float | None = None,
+        notify: Callable[[str], None] | None = None,
+    ) -> None:
+        self.notify = notify or _default_notify
+        self.case = case
+        self.static = dict(static)
+        requested = Path(path)
+        self.path = free_path(requested, force)
+        if self.path != requested:
+            self.notify(f"{requested} exists: recording to {self.path} (use --force to overwrite)")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.unknowns = list(self.static.get("unknowns") or [])
+        self.rate_3d = rate_3d
+        params = self.static.get("params") or {}
+        self.r = float(self.static.get("r", params.get("r", 0.1)))
+        self.l = float(self.static.get("l", params.get("l", 0.3)))
+        self.d = float(params.get("d", 0.1))
+        if force_scale is None:
+            force_scale = float(self.static.get("force_scale", 0.05))
+        self.force_scale = force_scale
+        self.streaming_url: str | None = None
+        self.segments = 0
+        self.samples = 0
+        self.finished = False
+        self._closed = False
+        self.world = World(self.r, self.l, self.d, force_scale, rate_3d)
+        self._t_last = -math.inf
+        self._warned_ahat = False
+        self._viewer_lost = False
+
+        self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
+        height = max(2 * self.r, float(params.get("l1", 0.9)) + float(params.get("l2", 1.0)))
+        self.blueprint = build_blueprint(self.unknowns, self.static.get("desired_path"), height)
+        sinks = [rr.FileSink(str(self.path))]
+        url = self._viewer_sink(spawn, connect)
+        if url is not None:
+            sinks.append(rr.GrpcSink(url))
+            self.streaming_url = url
+        self.rec.set_sinks(*sinks, default_blueprint=self.blueprint)
+        self.rec.send_recording_name(f"posforce {case}")
+        self._log_static()
+        self.world.log_static(self.rec, self.static.get("desired_path"))
+        self._flush()
+
+    def _flush(self, timeout_sec: float = 1e38) -> None:
+        """Flush to the file; a viewer that goes away costs one notice, not the run.
+
+        When the gRPC sink fails, flush raises (every time, from then on) but the file
+        sink keeps receiving everything: the file of a run whose viewer was killed
+        midway reads back complete.
+        """
+        try:
+            self.rec.flush(timeout_sec=timeout_sec)
+        except RuntimeError as exc:
+            if self._viewer_lost:
+                return
+            if self.streaming_url is None:
+                raise
+            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            self.notify(
+                f"lost the Rerun viewer at {self.streaming_url} ({first}): "
+                f"recording to {self.path} only"
+            )
+            self.streaming_url = None
+            self._viewer_lost = True
+
+    # -- setup ----------------------------------------------------------------
+
+    def _viewer_sink(self, spawn: bool, connect) -> str | None:
+        if connect is not None:
+            url, host, port = viewer_url(connect)
+            if viewer_listening(host, port):
+                return url
+            self.notify(f"no Rerun viewer at {url}: recording to {self.path} only")
+            return None
+        if not spawn:
+            return None
+        port = 9876
+        url = f"rerun+http://127.0.0.1:{port}/proxy"
+        if viewer_listening("127.0.0.1", port):
+            return url  # a viewer already runs there: use it
+        if sys.platform.startswith("linux") and not (
+            os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+        ):
+            self.notify(f"no display for a Rerun viewer: recording to {self.path} only")
+            return None
+        try:
+            self.rec.spawn(port=port, connect=False)
+        except Exception as exc:  # any failure: carry on with the file only
+            self.notify(f"could not start a Rerun viewer ({exc}): recording to {self.path} only")
+            return None
+        if not viewer_listening("127.0.0.1", port, timeout=1.0):
+            self.notify(f"the Rerun viewer did not start: recording to {self.path} only")
+            return None
+        return url
+
+    def _log_static(self) -> None:
+        rec, st = self.rec, self.static
+        meta = {k: v for k, v in st.items() if k not in ("desired_path", "extra")}
+        meta.update(
+            case=self.case,
+            format_version=FORMAT_VERSION,
+            force_scale=self.force_scale,
+            rate_3d=self.rate_3d,
+            timeline=TIMELINE,
+        )
+        rec.log(
+            "/meta/static",
+            rr.TextDocument(json.dumps(jsonable(meta), indent=1), media_type="text/plain"),
+            static=True,
+        )
+        rec.log(
+            "/meta/parameters",
+            rr.TextDocument(_markdown(self.case, st), media_type="text/markdown"),
+            static=True,
+        )
+        rec.log(
+            "/meta/scenario",
+            rr.TextDocument(str(st.get("scenario_text", "")), media_type="text/plain"),
+            static=True,
+        )
+        for path, name in _SERIES_NAMES.items():
+            rec.log(path, rr.SeriesLines(names=name, colors=_SERIES_COLOURS[path]), static=True)
+        for i, path in enumerate(adaptation_entities(self.unknowns)):
+            colour = _PALETTE[(i + 2) % len(_PALETTE)]
+            rec.log(path, rr.SeriesLines(names=path.rsplit("/", 1)[1], colors=colour), static=True)
+        for path, name in VECTOR_ENTITIES.items():
+            rec.log(path, rr.SeriesLines(names=_VECTOR_NAMES[name]), static=True)
+
+    def log_segment(self, t, signals: Mapping[str, np.ndarray]) -> None:
+        """Record one segment: ``t`` (N,) seconds, signals (N, dim) as in the data contract."""
+        if self._closed:
+            raise RuntimeError(f"recording {self.path} is closed")
+        t = np.asarray(t, dtype=float).reshape(-1)
+        n = t.size
+        if n == 0:
+            return
+        if not np.all(np.isfinite(t)):
+            raise ValueError("segment times are not finite")
+        if np.any(np.diff(t) < 0) or t[0] < self._t_last:
+            raise ValueError("segment times go backwards")
+        sig = {k: _as_2d(k, v, n) for k, v in signals.items() if v is not None and k in _RECORDED}
+        # a Ctrl-C arriving while the segment is sent takes effect once it is on disk
+        with _sigint_deferred():
+            self._send(t, sig)
+        self._t_last = float(t[-1])
+        self.segments += 1
+        self.samples += n
+
+    def _send(self, t: np.ndarray, sig: Mapping[str, np.ndarray]) -> None:
+        rec = self.rec
+        idx = [rr.TimeColumn(TIMELINE, duration=t)]
+        for path, (name, col) in SCALAR_ENTITIES.items():
+            if name in sig and sig[name].shape[1] > col:
+                rec.send_columns(
+                    path, indexes=idx, columns=rr.Scalars.columns(scalars=sig[name][:, col])
+                )
+        ahat = sig.get("a_hat")
+        if ahat is not None and ahat.shape[1]:
+            names = list(self.unknowns)
+            if len(names) != ahat.shape[1]:
+                if not self._warned_ahat:
+                    self.notify(
+                        f"a_hat has {ahat.shape[1]} columns but unknowns are {names}: "
+                        "recording them as a0_hat, a1_hat, ..."
+                    )
+                    self._warned_ahat = True
+                names = [f"a{i}" for i in range(ahat.shape[1])]
+            for i, name in enumerate(names):
+                rec.send_columns(
+                    f"/adaptation/{name}_hat",
+                    indexes=idx,
+                    columns=rr.Scalars.columns(scalars=ahat[:, i]),
+                )
+        for path, name in VECTOR_ENTITIES.items():
+            if name in sig and sig[name].shape[1]:
+                rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=sig[name]))
+        if all(p in sig for p in DRAWING_POINTS) and "q" in sig:
+            self.world.log(self.rec, t, sig)
+        # make the segment durable before returning (readable file if the run stops here)
+        self._flush()
+
+    # -- end ------------------------------------------------------------------
+
+    def finish(self, extra: Mapping | None = None) -> Path:
+        """Log the end-of-run data (``/meta/extra``), flush and close the file."""
+        if self._closed:
+            raise RuntimeError(f"recording {self.path} is closed")
+        data = dict(extra or {})
+        with _sigint_deferred():
+            self.rec.log(
+                "/meta/extra",
+                rr.TextDocument(json.dumps(jsonable(data), indent=1), media_type="text/plain"),
+                static=True,
+            )
+            self.finished = True
+            self.close()
+        return self.path
+
+    def close(self) -> None:
+        """Flush and close the sinks (without end-of-run data if ``finish`` was not called)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._flush(timeout_sec=10.0)
+        except Exception as exc:  # a stuck viewer must not lose the file
+            self.notify(f"flushing the recording failed ({str(exc).splitlines()[0]})")
+        self.rec.disconnect()
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close()
+
+
+def open_recording(
+    path: str | os.PathLike,
+    case: str,
+    static: Mapping,
+    spawn: bool = False,
+    connect: str | int | None = None,
+    force: bool = False,
+    **options,
+) -> Recorder:
+    """Create the ``.rrd`` file (a new name if it exists and not ``force``) and log the static data.
+
+    ``spawn`` starts a viewer (port 9876) and streams to it too; ``connect`` (URL,
+    ``host:port`` or port) streams to a running viewer, after checking that something
+    listens there (if not: one line on stderr, and the file only).  ``options`` go to
+    :class:`Recorder` (``rate_3d``, ``force_scale``, ``notify``).  The returned
+    recorder's ``path`` is the file written.
+    """
+    return Recorder(path, case, static, spawn=spawn, connect=connect, force=force, **options)

@@ -1,0 +1,1 @@
+"""Scenario files shipped with posforce (package data, read with importlib.resources)."""

@@ -1,0 +1,1 @@
+"""The simulation step: scenario -> diagram -> engine -> runner."""
