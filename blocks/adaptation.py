@@ -14,7 +14,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from .ports import block, vec
+from .ports import Ports, block
+
+
+def adaptation_rate(Ys: np.ndarray, Gamma: np.ndarray) -> np.ndarray:
+    """The adaptation law (36): a_hat_dot = -Gamma Y^T s (``Ys`` = Y^T s)."""
+    return -Gamma @ Ys
+
+
+def projected(rate: np.ndarray, a_hat: np.ndarray, low: np.ndarray,
+              high: np.ndarray) -> np.ndarray:
+    """The rate with the components frozen that sit at a bound and point outward."""
+    frozen = ((a_hat <= low) & (rate < 0)) | ((a_hat >= high) & (rate > 0))
+    return np.where(frozen, 0.0, rate) if frozen.any() else rate
 
 
 def adaptation_law(n_a: int, Gamma, projection=None, name: str = "adaptation"):
@@ -24,24 +36,23 @@ def adaptation_law(n_a: int, Gamma, projection=None, name: str = "adaptation"):
     ----------
     projection : None, or (low, high) arrays of bounds for a_hat.
     """
-    def updfcn(t, x, u, params):
-        return -params["adapt_Gamma"] @ u
-
-    if projection is not None:
+    inp, out = Ports(("Ys", n_a)), Ports(("a_hat", n_a))
+    if projection is None:
+        def updfcn(t, x, u, params):
+            return adaptation_rate(u, params["adapt_Gamma"])
+    else:
         lo = np.asarray(projection[0], float)
         hi = np.asarray(projection[1], float)
         if lo.shape != (n_a,) or hi.shape != (n_a,) or np.any(lo >= hi):
             raise ValueError("projection: need low < high, one pair per estimated parameter")
 
-        def updfcn(t, x, u, params):  # noqa: F811 - the projected law
-            da = -params["adapt_Gamma"] @ u
-            frozen = ((x <= lo) & (da < 0)) | ((x >= hi) & (da > 0))
-            return np.where(frozen, 0.0, da) if frozen.any() else da
+        def updfcn(t, x, u, params):
+            return projected(adaptation_rate(u, params["adapt_Gamma"]), x, lo, hi)
 
     def outfcn(t, x, u, params):
         return x
 
-    return block(updfcn, outfcn, name=name, inputs=vec("Ys", n_a), outputs=vec("a_hat", n_a),
-                 states=vec("a_hat_state", n_a),
+    return block(updfcn, outfcn, name=name, inputs=inp.labels, outputs=out.labels,
+                 states=[f"a_hat_state[{i}]" for i in range(n_a)],
                  params={"adapt_Gamma": np.asarray(Gamma, float)},
                  feedthrough=False)

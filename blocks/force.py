@@ -27,7 +27,55 @@ from __future__ import annotations
 import numpy as np
 
 from ..derivation import NumericModel
-from .ports import block, solve, vec
+from .ports import Ports, block, solve, vec
+
+
+def z_m1(M1: np.ndarray, Jw: np.ndarray) -> np.ndarray:
+    """Z M1 = (J_w M1^-1 J_w^T)^-1 J_w, with Z of (23) the inertia-weighted inverse of J_w^T.
+
+    A singular controller model (an estimate a_hat = 0, say) falls back to
+    pseudo-inverses.
+    """
+    try:
+        return solve(Jw @ np.linalg.solve(M1, Jw.T), Jw)
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(Jw @ np.linalg.pinv(M1) @ Jw.T) @ Jw
+
+
+def force_feedback(ZM1: np.ndarray, w: np.ndarray, dw: np.ndarray, w_d: np.ndarray,
+                   dw_d: np.ndarray, ddw_d: np.ndarray, K0: np.ndarray,
+                   K1: np.ndarray) -> np.ndarray:
+    """The feedback part of (26): v = Z M1 (w_d_dd - K1 e_w_d - K0 e_w), e_w = w - w_d."""
+    return ZM1 @ (ddw_d - K1 @ (dw - dw_d) - K0 @ (w - w_d))
+
+
+def force_law(v: np.ndarray, lambda_d: np.ndarray, Kf: np.ndarray,
+              lambda_h: np.ndarray) -> np.ndarray:
+    """The force controller (26): u_f = v + lambda_d - K_f e_lambda, e_lambda = lambda_h - lambda_d.
+    """
+    return v + lambda_d - Kf @ (lambda_h - lambda_d)
+
+
+def force_law_exact(v: np.ndarray, lambda_d: np.ndarray, Kf: np.ndarray,
+                    lam_free: np.ndarray, lam_gain: np.ndarray, u_p: np.ndarray,
+                    B1inv_JwT: np.ndarray) -> np.ndarray:
+    """(26) with the force u_f itself produces: the u_f with
+    u_f = force_law(v, lambda_d, K_f, lambda_h(u_f)), where
+    lambda_h(u_f) = lam_free + lam_gain u_p + S u_f and S = -lam_gain B1^-1 J_w^T
+    (allocation (24)); i.e. (I + K_f S) u_f = v + lambda_d - K_f (lambda_p - lambda_d).
+    """
+    S = -lam_gain @ B1inv_JwT
+    lam_p = lam_free + lam_gain @ u_p
+    return solve(np.eye(len(v)) + Kf @ S, force_law(v, lambda_d, Kf, lam_p))
+
+
+def force_ports(k: int, na: int, loop: str, adaptive: bool) -> Ports:
+    """The controller's input ports (see the module docstring)."""
+    exact = loop == "exact"
+    return Ports(("q", 7), ("dw", 4), ("w_d", 4), ("dw_d", 4), ("ddw_d", 4), ("lambda_d", k),
+                 ("lam_free", k if exact else 0), ("lam_gain", 4 * k if exact else 0),
+                 ("u_p", 4 if exact else 0), ("lambda_meas", 0 if exact else k),
+                 ("a_hat", na if adaptive else 0))
 
 
 def force_controller(model: NumericModel, Kf, K0, K1, *, loop: str = "exact",
@@ -40,45 +88,30 @@ def force_controller(model: NumericModel, Kf, K0, K1, *, loop: str = "exact",
     k = len(model.inputs.constraint)
     unknown = np.array(model.unknown_index, dtype=int)
     na = len(unknown)
-    base = 7 + 4 + 12 + k  # q, dw, w_d, dw_d, ddw_d, lambda_d
     exact = loop == "exact"
-    eye = np.eye(k)
-    n_loop = 5 * k + 4 if exact else k
+    inp = force_ports(k, na, loop, adaptive)
+    i_q, i_dw, i_wd, i_dwd, i_ddwd, i_lamd = (inp[n] for n in
+                                              ("q", "dw", "w_d", "dw_d", "ddw_d", "lambda_d"))
+    i_free, i_gain, i_up = inp["lam_free"], inp["lam_gain"], inp["u_p"]
+    i_meas, i_a = inp["lambda_meas"], inp["a_hat"]
 
     def outfcn(t, x, u, params):
-        q, dw = u[:7], u[7:11]
-        wd, dwd, ddwd, lamd = u[11:15], u[15:19], u[19:23], u[23:23 + k]
+        q, dw, lamd = u[i_q], u[i_dw], u[i_lamd]
         if adaptive:
             p = p_model.copy()
-            p[unknown] = u[base + n_loop: base + n_loop + na]
+            p[unknown] = u[i_a]
         else:
             p = p_model
         M1, Jw, B1inv_JwT, w = fn(q, p)
-        try:
-            ZM1 = solve(Jw @ np.linalg.solve(M1, Jw.T), Jw)
-        except np.linalg.LinAlgError:
-            # a singular controller model (e.g. an estimate a_hat = 0, or the zero
-            # first guess python-control's fixed-point iteration starts from)
-            ZM1 = np.linalg.pinv(Jw @ np.linalg.pinv(M1) @ Jw.T) @ Jw
-        v = ZM1 @ (ddwd - params["force_K1"] @ (dw - dwd) - params["force_K0"] @ (w - wd))
+        v = force_feedback(z_m1(M1, Jw), w, dw, u[i_wd], u[i_dwd], u[i_ddwd],
+                           params["force_K0"], params["force_K1"])
         Kf = params["force_Kf"]
         if exact:
-            lam_free = u[base:base + k]
-            lam_gain = u[base + k:base + 5 * k].reshape(k, 4)
-            up = u[base + 5 * k:base + 5 * k + 4]
-            S = -lam_gain @ B1inv_JwT
-            lam_p = lam_free + lam_gain @ up
-            return solve(eye + Kf @ S, v + lamd - Kf @ (lam_p - lamd))
-        lam = u[base:base + k]
-        return v + lamd - Kf @ (lam - lamd)
+            return force_law_exact(v, lamd, Kf, u[i_free], u[i_gain].reshape(k, 4), u[i_up],
+                                   B1inv_JwT)
+        return force_law(v, lamd, Kf, u[i_meas])
 
-    inputs = (vec("q", 7) + vec("dw", 4) + vec("w_d", 4) + vec("dw_d", 4) + vec("ddw_d", 4)
-              + vec("lambda_d", k))
-    inputs += (vec("lam_free", k) + vec("lam_gain", 4 * k) + vec("u_p", 4)) if exact \
-        else vec("lambda_meas", k)
-    if adaptive:
-        inputs += vec("a_hat", na)
-    return block(None, outfcn, name=name, inputs=inputs, outputs=vec("u_f", k),
+    return block(None, outfcn, name=name, inputs=inp.labels, outputs=vec("u_f", k),
                  params={"force_Kf": np.asarray(Kf, float), "force_K0": np.asarray(K0, float),
                          "force_K1": np.asarray(K1, float)},
                  feedthrough=True)

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..derivation import NumericModel
-from .ports import block, solve, vec
+from .ports import Ports, block, solve, vec
 
 
 class PlantCore:
@@ -36,6 +36,9 @@ class PlantCore:
     function the same array object within one right-hand-side call, so the model
     is evaluated once per call; any other caller simply recomputes.
     """
+
+    #: the state: generalized coordinates q and the velocity w_dot
+    STATES = Ports(("q", 7), ("dw", 4))
 
     def __init__(self, model: NumericModel):
         self.fn = model.fn.plant
@@ -49,7 +52,7 @@ class PlantCore:
         if x is self._x and self._ab == (alpha, beta):
             return self._terms
         k = self.k
-        q, dw = x[:7], x[7:11]
+        q, dw = x[self.STATES["q"]], x[self.STATES["dw"]]
         T, M1, n1, B1, phi, Jw, Jd = self.fn(q, dw, self.p)
         X = np.linalg.solve(M1, np.column_stack((Jw.T, B1, n1)))  # M1^-1 [Jw^T B1 n1]
         MJ, MB, Mn = X[:, :k], X[:, k:k + 4], X[:, k + 4]
@@ -63,13 +66,23 @@ class PlantCore:
 
     def derivative(self, x, u, alpha, beta):
         T, MJ, MB, Mn, _, lam_free, lam_gain = self.terms(x, alpha, beta)
-        lam = lam_free + lam_gain @ u
+        lam = contact(lam_free, lam_gain, u)
         ddw = MB @ u + MJ @ lam - Mn
-        return np.concatenate((T @ x[7:11], ddw))
+        return np.concatenate((T @ x[self.STATES["dw"]], ddw))
 
     def outputs(self, x, alpha, beta):
         _, _, _, _, phi, lam_free, lam_gain = self.terms(x, alpha, beta)
         return np.concatenate((x, phi, lam_free, lam_gain.ravel()))
+
+
+def plant_outputs(k: int) -> Ports:
+    """The plant's output ports: its state, phi and the two coefficients of lambda_h."""
+    return Ports(("q", 7), ("dw", 4), ("phi", k), ("lam_free", k), ("lam_gain", 4 * k))
+
+
+def contact(lam_free: np.ndarray, lam_gain: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """The contact force of (23) with stabilization: lambda_h = lam_free + lam_gain u."""
+    return lam_free + lam_gain @ u
 
 
 def plant(model: NumericModel, *, alpha: float = 10.0, beta: float = 10.0,
@@ -86,8 +99,7 @@ def plant(model: NumericModel, *, alpha: float = 10.0, beta: float = 10.0,
 
     sys = block(
         updfcn, outfcn, name=name, inputs=vec("u", 4),
-        outputs=vec("q", 7) + vec("dw", 4) + vec("phi", k) + vec("lam_free", k)
-        + vec("lam_gain", 4 * k),
+        outputs=plant_outputs(k).labels,
         states=["x", "y", "theta", "phi_l", "phi_r", "q1", "q2",
                 "dxi1", "dxi2", "dq1", "dq2"],
         params={"plant_alpha": float(alpha), "plant_beta": float(beta)},
@@ -104,9 +116,11 @@ def contact_force(k: int = 1, name: str = "contact"):
     Outputs : lambda_h[k]
     """
 
-    def outfcn(t, x, u, params):
-        return u[:k] + u[k:5 * k].reshape(k, 4) @ u[5 * k:5 * k + 4]
+    inp = Ports(("lam_free", k), ("lam_gain", 4 * k), ("u", 4))
+    i_free, i_gain, i_u = inp["lam_free"], inp["lam_gain"], inp["u"]
 
-    return block(None, outfcn, name=name,
-                 inputs=vec("lam_free", k) + vec("lam_gain", 4 * k) + vec("u", 4),
-                 outputs=vec("lambda_h", k), feedthrough=True)
+    def outfcn(t, x, u, params):
+        return contact(u[i_free], u[i_gain].reshape(k, 4), u[i_u])
+
+    return block(None, outfcn, name=name, inputs=inp.labels, outputs=vec("lambda_h", k),
+                 feedthrough=True)

@@ -1,4 +1,9 @@
-"""Signal naming shared by the blocks: vector signals are ``name[i]``."""
+"""Port helpers shared by the blocks: vector signals are ``name[i]``, ports are named slices.
+
+A block declares its ports once, as :class:`Ports`; its functions read their inputs
+through the slices computed from that declaration (``u[inp["q"]]``), never through
+literal offsets, so changing a port list cannot silently shift another.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +14,41 @@ import numpy as np
 def vec(name: str, n: int) -> list[str]:
     """``['name[0]', ..., 'name[n-1]']``."""
     return [f"{name}[{i}]" for i in range(n)]
+
+
+class Ports:
+    """An ordered declaration of vector ports, ``Ports(("q", 7), ("dw", 4), ...)``.
+
+    ``ports["q"]`` is the slice of ``q`` in the concatenated vector, ``ports.labels``
+    the signal names (``q[0]``, ..., ``dw[3]``, ...) and ``ports.size`` its length.
+    Ports of size 0 are allowed (they take no room).
+    """
+
+    def __init__(self, *declaration: tuple[str, int]) -> None:
+        self.slices: dict[str, slice] = {}
+        self.labels: list[str] = []
+        offset = 0
+        for name, n in declaration:
+            if name in self.slices:
+                raise ValueError(f"port {name!r} declared twice")
+            n = int(n)
+            self.slices[name] = slice(offset, offset + n)
+            self.labels += vec(name, n)
+            offset += n
+        self.size = offset
+
+    def __getitem__(self, name: str) -> slice:
+        return self.slices[name]
+
+    def __contains__(self, name: object) -> bool:
+        return name in self.slices
+
+    def __iter__(self):
+        return iter(self.slices)
+
+    def __repr__(self) -> str:
+        inner = ", ".join(f"{k}[{s.stop - s.start}]" for k, s in self.slices.items())
+        return f"Ports({inner})"
 
 
 def block(

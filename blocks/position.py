@@ -19,7 +19,48 @@ from __future__ import annotations
 import numpy as np
 
 from ..derivation import NumericModel
-from .ports import block, index, vec
+from .ports import Ports, block, index
+
+
+def sliding_variables(e: np.ndarray, de: np.ndarray, dzeta_d: np.ndarray,
+                      ddzeta_d: np.ndarray, Lambda: np.ndarray):
+    """The reference velocity, its derivative and the sliding variable of (25).
+
+    zeta_r_d = zeta_d_d - Lambda e,  zeta_r_dd = zeta_d_dd - Lambda e_d,  s = e_d + Lambda e.
+
+    Returns
+    -------
+    (dzeta_r, ddzeta_r, s)
+    """
+    return dzeta_d - Lambda @ e, ddzeta_d - Lambda @ de, de + Lambda @ e
+
+
+def position_law(known: np.ndarray, Y: np.ndarray, a: np.ndarray, e: np.ndarray,
+                 s: np.ndarray, Kp: np.ndarray, Kd: np.ndarray) -> np.ndarray:
+    """The Sadegh-Horowitz law (25), (35): L^T B1 u_p = known + Y a - K_d s - K_p e.
+
+    ``known + Y a`` is M_L zeta_r_dd + C_L zeta_r_d + D_L written linearly in the
+    parameters a (the true values in (25), the estimate a_hat in (35)).
+    """
+    return known + Y @ a - Kd @ s - Kp @ e
+
+
+def lyapunov(ML: np.ndarray, s: np.ndarray, e: np.ndarray, Kp: np.ndarray,
+             a_tilde: np.ndarray | None = None, Gamma_inv: np.ndarray | None = None) -> float:
+    """V = 1/2 s^T M_L s + 1/2 e^T K_p e of (27); with a_tilde = a_hat - a, V_a of (37)
+    (plus 1/2 a_tilde^T Gamma^-1 a_tilde)."""
+    V = 0.5 * s @ ML @ s + 0.5 * e @ Kp @ e
+    if a_tilde is not None and a_tilde.size:
+        V += 0.5 * a_tilde @ Gamma_inv @ a_tilde
+    return float(V)
+
+
+def position_ports(na: int, adaptive: bool) -> tuple[Ports, Ports]:
+    """The controller's input and output ports (see the module docstring)."""
+    inp = Ports(("q", 7), ("dw", 4), ("zeta_d", 3), ("dzeta_d", 3), ("ddzeta_d", 3),
+                ("a_hat", na if adaptive else 0))
+    out = Ports(("u_p", 4), ("e", 3), ("s", 3), ("Ys", na if adaptive else 0))
+    return inp, out
 
 
 def position_controller(model: NumericModel, Kp, Kd, Lambda, *, adaptive: bool = False,
@@ -39,32 +80,28 @@ def position_controller(model: NumericModel, Kp, Kd, Lambda, *, adaptive: bool =
     # input channels acting on unconstrained coordinates: u = (u_m, u_r) lines up with
     # w = (xi_1, q_r), so channel i drives w_i
     channels = index([c for c in range(4) if c not in model.constrained_w])
+    inp, out = position_ports(na, adaptive)
+    i_q, i_dw, i_zd, i_dzd, i_ddzd, i_a = (inp[k] for k in
+                                           ("q", "dw", "zeta_d", "dzeta_d", "ddzeta_d", "a_hat"))
+    o_up, o_e, o_s, o_ys = (out[k] for k in ("u_p", "e", "s", "Ys"))
+    n_out = out.size
 
     def outfcn(t, x, u, params):
-        q, dw = u[:7], u[7:11]
-        zd, dzd, ddzd = u[11:14], u[14:17], u[17:20]
-        Lam = params["pos_Lambda"]
-        w = fn_w(q, p)[0]
-        e = w[free] - zd
-        de = dw[free] - dzd
-        dzr = dzd - Lam @ e
-        ddzr = ddzd - Lam @ de
-        s = de + Lam @ e
+        q, dw = u[i_q], u[i_dw]
+        e = fn_w(q, p)[0][free] - u[i_zd]
+        de = dw[free] - u[i_dzd]
+        dzr, ddzr, s = sliding_variables(e, de, u[i_dzd], u[i_ddzd], params["pos_Lambda"])
         known, Y, LtB1 = fn_pos(q, dw, dzr, ddzr, p)
-        a = u[20:20 + na] if adaptive else a_true
-        tau = known + Y @ a - params["pos_Kd"] @ s - params["pos_Kp"] @ e
-        up = np.zeros(4)
-        up[channels] = np.linalg.solve(LtB1[:, channels], tau)
+        a = u[i_a] if adaptive else a_true
+        tau = position_law(known, Y, a, e, s, params["pos_Kp"], params["pos_Kd"])
+        y = np.zeros(n_out)
+        y[o_up][channels] = np.linalg.solve(LtB1[:, channels], tau)
+        y[o_e], y[o_s] = e, s
         if adaptive:
-            return np.concatenate((up, e, s, Y.T @ s))
-        return np.concatenate((up, e, s))
+            y[o_ys] = Y.T @ s
+        return y
 
-    inputs = vec("q", 7) + vec("dw", 4) + vec("zeta_d", 3) + vec("dzeta_d", 3) + vec("ddzeta_d", 3)
-    outputs = vec("u_p", 4) + vec("e", 3) + vec("s", 3)
-    if adaptive:
-        inputs += vec("a_hat", na)
-        outputs += vec("Ys", na)
-    return block(None, outfcn, name=name, inputs=inputs, outputs=outputs,
+    return block(None, outfcn, name=name, inputs=inp.labels, outputs=out.labels,
                  params={"pos_Kp": np.asarray(Kp, float), "pos_Kd": np.asarray(Kd, float),
                          "pos_Lambda": np.asarray(Lambda, float)},
                  feedthrough=True)

@@ -17,7 +17,13 @@ import numpy as np
 
 from ..derivation import NumericModel
 from ..errors import IntegrationError
-from .ports import block, index, solve, vec
+from .ports import Ports, block, index, solve
+
+
+def reference_outputs(k: int) -> Ports:
+    """The reference's output ports (see the module docstring)."""
+    return Ports(("zeta_d", 3), ("dzeta_d", 3), ("ddzeta_d", 3), ("w_d", 4), ("dw_d", 4),
+                 ("ddw_d", 4), ("lambda_d", k))
 
 
 class ReferenceCore:
@@ -35,6 +41,8 @@ class ReferenceCore:
         self.zeta_r = index([j for j, i in enumerate(model.free_w) if i >= 2])
         self.q_r_free = index([i + 3 for i in model.free_w if i >= 2])
         self.zero4 = np.zeros(4)
+        #: the output ports :meth:`evaluate` fills
+        self.ports = reference_outputs(len(model.inputs.constraint))
 
     def evaluate(self, t, offset, amplitude, frequency, phase, lambda_d):
         arg = frequency * t + phase
@@ -57,13 +65,15 @@ class ReferenceCore:
         dw = L @ dz
         Ldot = self.tangent(q, dw, self.p)[3]
         ddw = L @ ddz + Ldot @ dz
-        return np.concatenate((z, dz, ddz, w, dw, ddw, lambda_d))
+        out, P = np.empty(self.ports.size), self.ports
+        out[P["zeta_d"]], out[P["dzeta_d"]], out[P["ddzeta_d"]] = z, dz, ddz
+        out[P["w_d"]], out[P["dw_d"]], out[P["ddw_d"]], out[P["lambda_d"]] = w, dw, ddw, lambda_d
+        return out
 
 
 def reference(model: NumericModel, scenario_reference, lambda_d, name: str = "reference"):
     """The reference block (see the module docstring)."""
     core = ReferenceCore(model)
-    k = len(model.inputs.constraint)
     ref = scenario_reference
 
     def outfcn(t, x, u, params):
@@ -73,8 +83,7 @@ def reference(model: NumericModel, scenario_reference, lambda_d, name: str = "re
 
     sys = block(
         None, outfcn, name=name, inputs=[],
-        outputs=vec("zeta_d", 3) + vec("dzeta_d", 3) + vec("ddzeta_d", 3) + vec("w_d", 4)
-        + vec("dw_d", 4) + vec("ddw_d", 4) + vec("lambda_d", k),
+        outputs=core.ports.labels,
         params={
             "ref_offset": np.asarray(ref.offset, float),
             "ref_amplitude": np.asarray(ref.amplitude, float),

@@ -13,14 +13,21 @@ Params  : sensor_tau
 
 from __future__ import annotations
 
+import numpy as np
+
 from .ports import block, vec
+
+
+def sensor_rate(lambda_h: np.ndarray, lambda_meas: np.ndarray, tau: float) -> np.ndarray:
+    """The sensor's lag: lambda_meas_dot = (lambda_h - lambda_meas) / tau."""
+    return (lambda_h - lambda_meas) / tau
 
 
 def force_sensor(k: int = 1, tau: float = 1e-3, name: str = "sensor"):
     """The force-sensor block (see the module docstring)."""
 
     def updfcn(t, x, u, params):
-        return (u - x) / params["sensor_tau"]
+        return sensor_rate(u, x, params["sensor_tau"])
 
     def outfcn(t, x, u, params):
         return x

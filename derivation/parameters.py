@@ -37,8 +37,12 @@ DEFAULT_CONSTRAINED = ("q2",)
 DEFAULT_UNKNOWNS = ("b",)
 
 
-def lumped(params: Mapping[str, float]) -> dict[str, float]:
-    """a = m2 l2 / 2 and b = m2 l2^2 / 3 (thin uniform rod, about the hinge)."""
+def lumped(params: Mapping) -> dict:
+    """a = m2 l2 / 2 and b = m2 l2^2 / 3 (thin uniform rod, about the hinge).
+
+    The one definition of the lumped parameters: numbers give numbers, SymPy
+    symbols give the expressions :mod:`posforce.derivation.robot` uses.
+    """
     return {"a": params["m2"] * params["l2"] / 2, "b": params["m2"] * params["l2"] ** 2 / 3}
 
 

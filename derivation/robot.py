@@ -30,6 +30,7 @@ from .parameters import (  # noqa: F401  (re-exported)
     DEFAULT_PARAMS,
     DEFAULT_UNKNOWNS,
     PARAM_NAMES,
+    lumped,
 )
 
 # ---------------------------------------------------------------- symbols
@@ -48,7 +49,8 @@ PARAMS = {s.name: s for s in (m1, m2, mc, Ic, l1, l2, l, r, d, e, g)}
 
 #: lumped (barycentric) parameters of link 2, as printed below (40)
 a, b = sp.symbols("a b", positive=True)
-LUMPED = {a: m2 * l2 / 2, b: m2 * l2**2 / 3}
+PARAMS_LUMPED = {"a": a, "b": b}
+LUMPED = {PARAMS_LUMPED[name]: value for name, value in lumped(PARAMS).items()}
 
 
 def _rot_z(angle: sp.Expr) -> sp.Matrix:

@@ -20,6 +20,7 @@ import numpy as np
 from scipy import integrate
 
 from ..blocks.ports import as_matrix
+from ..blocks.position import lyapunov
 from ..errors import BudgetExceeded, IntegrationError
 from .diagram import Diagram, build_diagram
 from .evaluate import CompiledDiagram
@@ -85,12 +86,8 @@ class Tracer:
         fn, p = self.model.fn, self.model.p
         points = {name: np.empty((len(ts), 3)) for name in DRAWING}
         for n, (q, s, e) in enumerate(zip(sig["q"], sig["s"], sig["e"], strict=True)):
-            ML = self.model.ML(q)
-            v = 0.5 * s @ ML @ s + 0.5 * e @ self.Kp @ e
-            if adaptive:
-                at = sig["a_hat"][n] - self.d.a_true
-                v += 0.5 * at @ self.Gamma_inv @ at
-            V[n, 0] = v
+            at = sig["a_hat"][n] - self.d.a_true if adaptive else None
+            V[n, 0] = lyapunov(self.model.ML(q), s, e, self.Kp, at, self.Gamma_inv)
             for name, value in zip(DRAWING, fn.drawing(q, p), strict=True):
                 points[name][n] = value
         sig["V"] = V

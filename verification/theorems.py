@@ -61,8 +61,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import linalg, optimize
 
-from ..blocks.plant import PlantCore
+from ..blocks.force import force_feedback, z_m1
+from ..blocks.plant import PlantCore, contact
 from ..blocks.ports import as_matrix
+from ..blocks.position import lyapunov
 from ..blocks.reference import ReferenceCore
 from ..simulation.diagram import model_for
 from ..simulation.runner import RunResult, simulate
@@ -143,13 +145,12 @@ def _lyapunov(run: RunResult, scenario: Scenario | None, adaptive: bool) -> np.n
     Kp = as_matrix(scenario.gains.Kp, 3)
     q, s, e = (np.asarray(run.signals[k], float) for k in ("q", "s", "e"))
     V = np.empty(len(run.t))
+    a_true = model.theta_vector()
+    Gi = np.linalg.inv(as_matrix(scenario.gains.Gamma, len(a_true))) if adaptive else None
+    a_hat = np.asarray(run.signals["a_hat"], float) if adaptive else None
     for n in range(len(run.t)):
-        V[n] = 0.5 * s[n] @ model.ML(q[n]) @ s[n] + 0.5 * e[n] @ Kp @ e[n]
-    if adaptive:
-        a_true = model.theta_vector()
-        Gi = np.linalg.inv(as_matrix(scenario.gains.Gamma, len(a_true)))
-        at = np.asarray(run.signals["a_hat"], float) - a_true
-        V += 0.5 * np.einsum("ni,ij,nj->n", at, Gi, at)
+        at = a_hat[n] - a_true if adaptive else None
+        V[n] = lyapunov(model.ML(q[n]), s[n], e[n], Kp, at, Gi)
     return V
 
 
@@ -468,13 +469,14 @@ def _force_terms(run: RunResult, scenario: Scenario) -> dict[str, np.ndarray]:
         _, MJ, MB, Mn, _, lam_free, lam_gain = core.terms(x, scenario.alpha, scenario.beta)
         lam0[i] = lam_free + lam_gain @ up[i]
         out = refc.evaluate(float(ti), *args, lamd)
-        wd, dwd, ddwd = out[9:13], out[13:17], out[17:21]
+        wd, dwd, ddwd = (out[refc.ports[name]] for name in ("w_d", "dw_d", "ddw_d"))
         M1, Jw, _, w = model.fn.force(q[i], model.p)
-        ZM1 = np.linalg.solve(Jw @ np.linalg.solve(M1, Jw.T), Jw)
-        ew, dew = w - wd, dw[i] - dwd
-        v[i] = ZM1 @ (ddwd - K1 @ dew - K0 @ ew)
-        ddw = MB @ u[i] + MJ @ (lam_free + lam_gain @ u[i]) - Mn  # the plant's w_dd
-        rhs34[i] = -ZM1 @ ((ddw - ddwd) + K1 @ dew + K0 @ ew)
+        ZM1 = z_m1(M1, Jw)
+        v[i] = force_feedback(ZM1, w, dw[i], wd, dwd, ddwd, K0, K1)
+        ddw = MB @ u[i] + MJ @ contact(lam_free, lam_gain, u[i]) - Mn  # the plant's w_dd
+        # the paper's (34): -Z M1 (e_w_dd + K1 e_w_d + K0 e_w), written as the printed
+        # statement (not a law of the software)
+        rhs34[i] = -ZM1 @ ((ddw - ddwd) + K1 @ (dw[i] - dwd) + K0 @ (w - wd))
     el = np.asarray(run.signals["e_lambda"], float)
     return {"lambda_0": lam0, "v": v, "rhs34": rhs34, "e_lambda": el}
 
