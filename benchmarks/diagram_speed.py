@@ -1,15 +1,21 @@
-"""Benchmark: what the block structure costs, measured side by side in one run.
+"""Benchmark: what the block structure costs, and what the compiled engine saves, side by side.
 
-Times the paper's 20 s adaptive scenario through
-  (a) the project's default simulation path of the interconnected diagram
-      (posforce.simulation.runner.simulate: the compiled diagram evaluation + the solver),
-  (b) plain control.input_output_response on the same diagram,
-  (c) one fused right-hand side written directly from the same generated
-      functions, handed to scipy.integrate.solve_ivp,
-all with the same solver, tolerances and output grid, and prints right-hand-side
-evaluations, microseconds per evaluation, wall times and the ratios a/c and b/c.
+Times the paper's 20 s scenario (both cases by default) through
+  (a) the python engine (posforce.simulation.runner.simulate, engine="python": the
+      blocks' Python functions in the schedule of posforce.simulation.evaluate,
+      the scenario's solver),
+  (b) plain control.input_output_response on the same diagram (--with-b: slow),
+  (c) one hand-fused right-hand side written directly from the same generated
+      functions, handed to scipy.integrate.solve_ivp.  It keeps its own deliberate
+      copy of the laws (a baseline that must not share code with what it measures),
+  (d) the compiled engine with the scenario's solver (scipy stepping the compiled
+      right-hand side: the default path),
+  (e) the compiled engine with the compiled RK45 integrator (method = "RK45"),
+and prints right-hand-side evaluations, microseconds per evaluation, integration
+and total wall time, and the ratios to (a).  (a), (c), (d), (e) are alternated
+--repeat times and the best of each kept (the machine's noise only adds time).
 
-    python benchmarks/diagram_speed.py [--case adaptive|nonadaptive] [--skip-b]
+    python benchmarks/diagram_speed.py [--case adaptive|nonadaptive|both] [--with-b]
 """
 
 from __future__ import annotations
@@ -17,14 +23,16 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import replace
 
 import control as ct
 import numpy as np
+from scipy.integrate import solve_ivp
+
 from posforce.blocks.ports import as_matrix
 from posforce.simulation.diagram import build_diagram
 from posforce.simulation.runner import simulate
 from posforce.simulation.scenario import paper_scenario
-from scipy.integrate import solve_ivp
 
 
 def fused_rhs(scenario, diagram):
@@ -108,40 +116,40 @@ def fused_rhs(scenario, diagram):
     return rhs, counter
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--case", default="adaptive", choices=("adaptive", "nonadaptive"))
-    ap.add_argument("--skip-b", action="store_true", help="skip plain input_output_response")
-    ap.add_argument("--repeat", type=int, default=3, help="runs of (a) and (c), best kept")
-    args = ap.parse_args()
-    sc = paper_scenario()
+def _bench(sc, case: str, repeat: int, with_b: bool) -> None:
     grid = np.arange(0.0, sc.horizon + 0.5 * sc.output_dt, sc.output_dt)
-    rows = {}
+    diagram = build_diagram(sc, case)
+    rk = replace(sc, method="RK45")
+    best: dict[str, tuple] = {}
 
-    # (a) and (c), alternated --repeat times; the best of each is reported (the
-    # machine's noise only ever adds time)
-    diagram = build_diagram(sc, args.case)
-    best_a = best_c = None
-    for _ in range(args.repeat):
-        t0 = time.perf_counter()
-        run = simulate(sc, args.case, progress=False)
-        wall_total = time.perf_counter() - t0
-        if best_a is None or run.extra["integration_wall_s"] < best_a[2]:
-            best_a = ("default path (posforce.simulation.runner.simulate)",
-                      run.extra["rhs_evaluations"],
-                      run.extra["integration_wall_s"], wall_total)
+    def keep(key, label, nfev, integ, total, state):
+        if key not in best or integ < best[key][2]:
+            best[key] = (label, nfev, integ, total, state)
+
+    def final(run):
+        return np.concatenate([run.signals["q"][-1], run.signals["dw"][-1],
+                               run.signals["a_hat"][-1]])
+
+    simulate(sc, case, progress=False)  # load the compiled engine once (numba's cache)
+    simulate(rk, case, progress=False)
+    for _ in range(repeat):
+        for key, label, scen, engine in (
+                ("a", f"python engine, {sc.method}", sc, "python"),
+                ("d", f"compiled engine, {sc.method} (default)", sc, "compiled"),
+                ("e", "compiled engine, compiled RK45", rk, "compiled")):
+            t0 = time.perf_counter()
+            run = simulate(scen, case, progress=False, engine=engine)
+            total = time.perf_counter() - t0
+            keep(key, label, run.extra["rhs_evaluations"], run.extra["integration_wall_s"],
+                 total, final(run))
         rhs, counter = fused_rhs(sc, diagram)
         t0 = time.perf_counter()
         sol = solve_ivp(rhs, (0.0, sc.horizon), diagram.x0, method=sc.method, t_eval=grid,
                         rtol=sc.rtol, atol=sc.atol)
         wall_c = time.perf_counter() - t0
-        if best_c is None or wall_c < best_c[2]:
-            best_c = ("fused RHS + solve_ivp", counter[0], wall_c, wall_c)
-    rows["a"], rows["c"] = best_a, best_c
-    x_c = sol.y[:, -1]
-
-    # (b) plain python-control
-    if not args.skip_b:
+        keep("c", f"hand-fused RHS + solve_ivp, {sc.method}", counter[0], wall_c, wall_c,
+             sol.y[:, -1])
+    if with_b:
         system = diagram.system
         inner, calls = system._rhs, [0]
 
@@ -155,31 +163,36 @@ def main() -> int:
             diagram.system, grid, 0.0, diagram.x0, solve_ivp_method=sc.method,
             solve_ivp_kwargs={"rtol": sc.rtol, "atol": sc.atol}, return_x=True)
         wall_b = time.perf_counter() - t0
-        rows["b"] = ("control.input_output_response", calls[0], wall_b, wall_b)
-        x_b = resp.states[:, -1]
-    else:
-        x_b = None
-
-    # equivalence of the trajectories
-    x_a = np.concatenate([run.signals["q"][-1], run.signals["dw"][-1],
-                          run.signals["a_hat"][-1]])
-    print(f"20 s {args.case} scenario, solver {sc.method}, rtol {sc.rtol:g}, atol {sc.atol:g}, "
-          f"{len(grid)} output points; (a), (c): best of {args.repeat} alternated runs")
-    print(f"{'path':42s} {'RHS evals':>10s} {'us/eval':>9s} {'integration s':>14s} "
-          f"{'total s':>9s}")
-    for key in ("a", "b", "c"):
-        if key not in rows:
+        best["b"] = ("control.input_output_response", calls[0], wall_b, wall_b,
+                     resp.states[:, -1])
+    print(f"\n{sc.horizon:g} s {case} scenario, rtol {sc.rtol:g}, atol {sc.atol:g}, "
+          f"{len(grid)} output points; best of {repeat} alternated runs")
+    print(f"{'path':44s} {'RHS evals':>10s} {'us/eval':>8s} {'integration s':>14s} "
+          f"{'total s':>8s} {'integ./(a)':>10s}")
+    a_int = best["a"][2]
+    for key in ("a", "b", "c", "d", "e"):
+        if key not in best:
             continue
-        label, nfev, integ, total = rows[key]
+        label, nfev, integ, total, _ = best[key]
         per = 1e6 * integ / nfev if nfev > 0 else float("nan")
-        print(f"({key}) {label:38s} {nfev:10d} {per:9.1f} {integ:14.3f} {total:9.3f}")
-    a_int, c_int = rows["a"][2], rows["c"][2]
-    print(f"ratio a/c (integration) = {a_int / c_int:.3f}   "
-          f"(target <= 1.2; a's total incl. tracing {rows['a'][3] / c_int:.3f})")
-    if "b" in rows:
-        print(f"ratio b/c               = {rows['b'][2] / c_int:.3f}")
-    print(f"final-state difference |x_a - x_c|_inf = {np.max(np.abs(x_a - x_c)):.2e}"
-          + (f", |x_b - x_c|_inf = {np.max(np.abs(x_b - x_c)):.2e}" if x_b is not None else ""))
+        print(f"({key}) {label:40s} {nfev:10d} {per:8.1f} {integ:14.4f} {total:8.3f} "
+              f"{integ / a_int:10.3f}")
+    x_a = best["a"][4]
+    diffs = ", ".join(f"|x_{k} - x_a| = {np.max(np.abs(best[k][4] - x_a)):.1e}"
+                      for k in ("c", "d", "e", "b") if k in best)
+    print(f"final states: {diffs}")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--case", default="both", choices=("adaptive", "nonadaptive", "both"))
+    ap.add_argument("--with-b", action="store_true", help="also plain input_output_response")
+    ap.add_argument("--repeat", type=int, default=3, help="alternated runs, best kept")
+    args = ap.parse_args()
+    sc = paper_scenario()
+    cases = ("nonadaptive", "adaptive") if args.case == "both" else (args.case,)
+    for case in cases:
+        _bench(sc, case, args.repeat, args.with_b)
     return 0
 
 

@@ -1,8 +1,12 @@
-"""Benchmark: cold and warm loading of the numeric model, in fresh processes.
+"""Benchmark: cold and warm start-up of the model and the compiled engine, in fresh processes.
 
-cold: an empty cache directory, so the process derives the model with SymPy and
-      writes the generated module; warm: a second process with the same cache,
-      which imports the generated module (and never imports SymPy).
+cold: an empty cache directory, so the process derives the model with SymPy, writes
+      the generated module, the blocks' kernel module and the diagram's engine
+      module, and numba compiles them; warm: a later process with the same cache,
+      which imports the generated modules (never SymPy) and loads every compiled
+      function from numba's cache.  Printed: the process's wall time, the time to
+      the numeric model, the time to a compiled engine ready to run (both cases),
+      and whether SymPy was imported.
 
     python benchmarks/model_loading.py
 """
@@ -16,19 +20,27 @@ import tempfile
 import time
 
 PROBE = (
-    "import time, sys; t = time.perf_counter(); import derivation; "
-    "m = derivation.numeric_model(); m.ML(m.initial_state()); "
-    "print(f'{time.perf_counter() - t:.4f} {int(\"sympy\" in sys.modules)}')"
+    "import time, sys; t = time.perf_counter(); import numpy as np; "
+    "from posforce.derivation import numeric_model; "
+    "m = numeric_model(); m.ML(m.initial_state()); t_model = time.perf_counter() - t; "
+    "from posforce.simulation.scenario import paper_scenario; "
+    "from posforce.simulation.diagram import build_diagram; "
+    "from posforce.simulation.engine import compiled_engine; t1 = time.perf_counter(); "
+    "engines = [compiled_engine(build_diagram(paper_scenario(), c)) "
+    "for c in ('nonadaptive', 'adaptive')]; "
+    "[(e.rhs(0.0, e.diagram.x0), e.trace(np.zeros(1), e.diagram.x0[None, :])) "
+    "for e in engines]; t_engine = time.perf_counter() - t1; "
+    "print(f'{t_model:.4f} {t_engine:.4f} {int(\"sympy\" in sys.modules)}')"
 )
 
 
-def run(cache: str) -> tuple[float, float, bool]:
+def run(cache: str) -> tuple[float, float, float, bool]:
     env = dict(os.environ, POSFORCE_CACHE_DIR=cache)
     t0 = time.perf_counter()
     out = subprocess.run([sys.executable, "-c", PROBE], env=env, check=True,
                          capture_output=True, text=True).stdout.split()
     wall = time.perf_counter() - t0
-    return wall, float(out[0]), out[1] == "1"
+    return wall, float(out[0]), float(out[1]), out[2] == "1"
 
 
 def main() -> int:
@@ -36,11 +48,13 @@ def main() -> int:
         cold = run(cache)
         warm = [run(cache) for _ in range(3)]
     best = min(warm, key=lambda r: r[0])
-    print(f"{'':6s} {'process wall s':>15s} {'numeric_model() s':>18s} {'sympy imported':>15s}")
-    print(f"{'cold':6s} {cold[0]:15.3f} {cold[1]:18.3f} {str(cold[2]):>15s}")
-    print(f"{'warm':6s} {best[0]:15.3f} {best[1]:18.3f} {str(best[2]):>15s}  (best of 3)")
-    print(f"cold/warm (in-process) = {cold[1] / best[1]:.1f}x; warm target < 1 s: "
-          f"{'met' if best[1] < 1.0 else 'NOT met'}")
+    print(f"{'':6s} {'process wall s':>15s} {'numeric_model() s':>18s} "
+          f"{'engines ready s':>16s} {'sympy imported':>15s}")
+    print(f"{'cold':6s} {cold[0]:15.3f} {cold[1]:18.3f} {cold[2]:16.3f} {str(cold[3]):>15s}")
+    print(f"{'warm':6s} {best[0]:15.3f} {best[1]:18.3f} {best[2]:16.3f} {str(best[3]):>15s}"
+          "  (best of 3)")
+    print(f"warm engine start-up (both cases, from the cache) = {best[2]:.3f} s; "
+          f"target <= 0.5 s: {'met' if best[2] <= 0.5 else 'NOT met'}")
     return 0
 
 

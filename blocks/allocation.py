@@ -10,25 +10,40 @@ Outputs : u[4] = (tau_l, tau_r, tau_1, tau_2)
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from ..derivation import NumericModel
-from .ports import Ports, block, vec
+from .kernels import fn, kernels, model_kernel
+from .ports import Ports, block, f64, vec
+
+EMPTY = np.zeros(0)
 
 
+@njit(cache=True)
 def allocate(u_p: np.ndarray, u_f: np.ndarray, B1inv_JwT: np.ndarray) -> np.ndarray:
     """The allocation (24): u = u_p - B1^-1 J_w^T u_f."""
     return u_p - B1inv_JwT @ u_f
 
 
+@model_kernel
+def allocation_out(t, x, u, P):
+    """The allocation block's kernel: (24) with B1^-1 J_w^T of the controllers' model."""
+    ports, p = P
+    i_up, i_uf, i_q = ports
+    B1inv_JwT = fn.allocation(np.ascontiguousarray(u[i_q[0]:i_q[1]]), p)[0]
+    return allocate(np.ascontiguousarray(u[i_up[0]:i_up[1]]),
+                    np.ascontiguousarray(u[i_uf[0]:i_uf[1]]), B1inv_JwT)
+
+
 def allocation(model: NumericModel, name: str = "allocation"):
     """The allocation block (see the module docstring)."""
-    fn, p = model.fn.allocation, model.p
+    kern = kernels(model)
     k = len(model.inputs.constraint)
     inp = Ports(("u_p", 4), ("u_f", k), ("q", 7))
-    i_up, i_uf, i_q = inp["u_p"], inp["u_f"], inp["q"]
+    P = (inp.bounds(), f64(model.p))
 
     def outfcn(t, x, u, params):
-        return allocate(u[i_up], u[i_uf], fn(u[i_q], p)[0])
+        return kern.allocation_out(float(t), EMPTY, f64(u), P)
 
     return block(None, outfcn, name=name, inputs=inp.labels, outputs=vec("u", 4),
-                 feedthrough=True)
+                 feedthrough=True, kernel=(kern.allocation_out, None, lambda params: P))

@@ -25,11 +25,16 @@ Params  : force_Kf (k x k), force_K0, force_K1 (4 x 4)
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from ..derivation import NumericModel
-from .ports import Ports, block, solve, vec
+from .kernels import fn, kernels, model_kernel
+from .ports import Ports, block, f64, solve, vec
+
+EMPTY = np.zeros(0)
 
 
+@njit(cache=True)
 def z_m1(M1: np.ndarray, Jw: np.ndarray) -> np.ndarray:
     """Z M1 = (J_w M1^-1 J_w^T)^-1 J_w, with Z of (23) the inertia-weighted inverse of J_w^T.
 
@@ -37,11 +42,12 @@ def z_m1(M1: np.ndarray, Jw: np.ndarray) -> np.ndarray:
     pseudo-inverses.
     """
     try:
-        return solve(Jw @ np.linalg.solve(M1, Jw.T), Jw)
-    except np.linalg.LinAlgError:
-        return np.linalg.pinv(Jw @ np.linalg.pinv(M1) @ Jw.T) @ Jw
+        return solve(Jw @ np.linalg.solve(M1, np.ascontiguousarray(Jw.T)), Jw)
+    except Exception:  # numba catches only Exception: here np.linalg.LinAlgError
+        return np.linalg.pinv(Jw @ np.linalg.pinv(M1) @ np.ascontiguousarray(Jw.T)) @ Jw
 
 
+@njit(cache=True)
 def force_feedback(ZM1: np.ndarray, w: np.ndarray, dw: np.ndarray, w_d: np.ndarray,
                    dw_d: np.ndarray, ddw_d: np.ndarray, K0: np.ndarray,
                    K1: np.ndarray) -> np.ndarray:
@@ -49,6 +55,7 @@ def force_feedback(ZM1: np.ndarray, w: np.ndarray, dw: np.ndarray, w_d: np.ndarr
     return ZM1 @ (ddw_d - K1 @ (dw - dw_d) - K0 @ (w - w_d))
 
 
+@njit(cache=True)
 def force_law(v: np.ndarray, lambda_d: np.ndarray, Kf: np.ndarray,
               lambda_h: np.ndarray) -> np.ndarray:
     """The force controller (26): u_f = v + lambda_d - K_f e_lambda, e_lambda = lambda_h - lambda_d.
@@ -56,6 +63,7 @@ def force_law(v: np.ndarray, lambda_d: np.ndarray, Kf: np.ndarray,
     return v + lambda_d - Kf @ (lambda_h - lambda_d)
 
 
+@njit(cache=True)
 def force_law_exact(v: np.ndarray, lambda_d: np.ndarray, Kf: np.ndarray,
                     lam_free: np.ndarray, lam_gain: np.ndarray, u_p: np.ndarray,
                     B1inv_JwT: np.ndarray) -> np.ndarray:
@@ -78,40 +86,54 @@ def force_ports(k: int, na: int, loop: str, adaptive: bool) -> Ports:
                  ("a_hat", na if adaptive else 0))
 
 
+@model_kernel
+def force_out(t, x, u, P):
+    """The force controller's kernel: v of (26) with the controller's model (a_hat in
+    place of the unknowns if adaptive), then (26) on the exact or the sensor loop."""
+    ports, p_model, unknown, adaptive, exact, Kf, K0, K1 = P
+    i_q, i_dw, i_wd, i_dwd, i_ddwd, i_lamd, i_free, i_gain, i_up, i_meas, i_a = ports
+    q = np.ascontiguousarray(u[i_q[0]:i_q[1]])
+    lamd = np.ascontiguousarray(u[i_lamd[0]:i_lamd[1]])
+    if adaptive:
+        p = p_model.copy()
+        p[unknown] = u[i_a[0]:i_a[1]]
+    else:
+        p = p_model
+    M1, Jw, B1inv_JwT, w = fn.force(q, p)
+    v = force_feedback(z_m1(M1, Jw), w, np.ascontiguousarray(u[i_dw[0]:i_dw[1]]),
+                       np.ascontiguousarray(u[i_wd[0]:i_wd[1]]),
+                       np.ascontiguousarray(u[i_dwd[0]:i_dwd[1]]),
+                       np.ascontiguousarray(u[i_ddwd[0]:i_ddwd[1]]), K0, K1)
+    if exact:
+        k = lamd.shape[0]
+        return force_law_exact(v, lamd, Kf, np.ascontiguousarray(u[i_free[0]:i_free[1]]),
+                               np.ascontiguousarray(u[i_gain[0]:i_gain[1]]).reshape(k, 4),
+                               np.ascontiguousarray(u[i_up[0]:i_up[1]]), B1inv_JwT)
+    return force_law(v, lamd, Kf, np.ascontiguousarray(u[i_meas[0]:i_meas[1]]))
+
+
 def force_controller(model: NumericModel, Kf, K0, K1, *, loop: str = "exact",
                      adaptive: bool = False, name: str = "force"):
     """The force controller (see the module docstring)."""
     if loop not in ("exact", "sensor"):
         raise ValueError(f"loop must be 'exact' or 'sensor', not {loop!r}")
-    fn = model.fn.force
-    p_model = model.p
+    kern = kernels(model)
+    p_model = f64(model.p)
     k = len(model.inputs.constraint)
-    unknown = np.array(model.unknown_index, dtype=int)
+    unknown = np.array(model.unknown_index, dtype=np.int64)
     na = len(unknown)
     exact = loop == "exact"
     inp = force_ports(k, na, loop, adaptive)
-    i_q, i_dw, i_wd, i_dwd, i_ddwd, i_lamd = (inp[n] for n in
-                                              ("q", "dw", "w_d", "dw_d", "ddw_d", "lambda_d"))
-    i_free, i_gain, i_up = inp["lam_free"], inp["lam_gain"], inp["u_p"]
-    i_meas, i_a = inp["lambda_meas"], inp["a_hat"]
+    head = (inp.bounds(), p_model, unknown, bool(adaptive), bool(exact))
+
+    def pack(params):
+        return head + (f64(params["force_Kf"]), f64(params["force_K0"]),
+                       f64(params["force_K1"]))
 
     def outfcn(t, x, u, params):
-        q, dw, lamd = u[i_q], u[i_dw], u[i_lamd]
-        if adaptive:
-            p = p_model.copy()
-            p[unknown] = u[i_a]
-        else:
-            p = p_model
-        M1, Jw, B1inv_JwT, w = fn(q, p)
-        v = force_feedback(z_m1(M1, Jw), w, dw, u[i_wd], u[i_dwd], u[i_ddwd],
-                           params["force_K0"], params["force_K1"])
-        Kf = params["force_Kf"]
-        if exact:
-            return force_law_exact(v, lamd, Kf, u[i_free], u[i_gain].reshape(k, 4), u[i_up],
-                                   B1inv_JwT)
-        return force_law(v, lamd, Kf, u[i_meas])
+        return kern.force_out(float(t), EMPTY, f64(u), pack(params))
 
     return block(None, outfcn, name=name, inputs=inp.labels, outputs=vec("u_f", k),
                  params={"force_Kf": np.asarray(Kf, float), "force_K0": np.asarray(K0, float),
                          "force_K1": np.asarray(K1, float)},
-                 feedthrough=True)
+                 feedthrough=True, kernel=(kern.force_out, None, pack))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import control as ct
 import numpy as np
+from numba import njit
 
 
 def vec(name: str, n: int) -> list[str]:
@@ -46,6 +47,11 @@ class Ports:
     def __iter__(self):
         return iter(self.slices)
 
+    def bounds(self) -> tuple[tuple[int, int], ...]:
+        """(start, stop) of every port in declaration order: how a compiled kernel
+        (:mod:`posforce.blocks.kernels`) receives the slices, unpacked by port name."""
+        return tuple((s.start, s.stop) for s in self.slices.values())
+
     def __repr__(self) -> str:
         inner = ", ".join(f"{k}[{s.stop - s.start}]" for k, s in self.slices.items())
         return f"Ports({inner})"
@@ -61,17 +67,22 @@ def block(
     states: list[str] | int | None = None,
     params: dict | None = None,
     feedthrough: bool,
+    kernel: tuple | None = None,
 ) -> ct.NonlinearIOSystem:
     """A ``control.nlsys`` that also declares whether its outputs depend on its inputs.
 
     ``feedthrough`` is what the diagram evaluator (:mod:`posforce.simulation.evaluate`) uses
     to order the blocks; a block declared without feedthrough must compute its
-    outputs from (t, x) only.
+    outputs from (t, x) only.  ``kernel = (out, upd, pack)``: the block's compiled
+    kernels ``out(t, x, u, P)`` and ``upd(t, x, u, P)`` (None without states), which
+    its own ``outfcn``/``updfcn`` call, and ``pack(params) -> P`` (see
+    :mod:`posforce.blocks.kernels`); the compiled engine runs only blocks that have one.
     """
     kwargs = {"states": states} if updfcn is not None else {}
     sys = ct.nlsys(updfcn, outfcn, inputs=inputs, outputs=outputs, params=params or {},
                    name=name, **kwargs)
     sys.feedthrough = feedthrough
+    sys.kernel = kernel
     return sys
 
 
@@ -93,8 +104,14 @@ def index(idx) -> slice | np.ndarray:
     return arr
 
 
+@njit(cache=True)
 def solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """np.linalg.solve, with the 1x1 case (one holonomic constraint) as a division."""
-    if A.shape == (1, 1):
+    if A.shape[0] == 1 and A.shape[1] == 1:
         return b / A[0, 0]
     return np.linalg.solve(A, b)
+
+
+def f64(value) -> np.ndarray:
+    """A C-contiguous float64 array (what the compiled kernels are specialized for)."""
+    return np.ascontiguousarray(value, dtype=np.float64)

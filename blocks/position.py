@@ -17,11 +17,16 @@ Params  : pos_Kp, pos_Kd, pos_Lambda (3x3)
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from ..derivation import NumericModel
-from .ports import Ports, block, index
+from .kernels import fn, kernels, model_kernel
+from .ports import Ports, block, f64
+
+EMPTY = np.zeros(0)
 
 
+@njit(cache=True)
 def sliding_variables(e: np.ndarray, de: np.ndarray, dzeta_d: np.ndarray,
                       ddzeta_d: np.ndarray, Lambda: np.ndarray):
     """The reference velocity, its derivative and the sliding variable of (25).
@@ -35,6 +40,7 @@ def sliding_variables(e: np.ndarray, de: np.ndarray, dzeta_d: np.ndarray,
     return dzeta_d - Lambda @ e, ddzeta_d - Lambda @ de, de + Lambda @ e
 
 
+@njit(cache=True)
 def position_law(known: np.ndarray, Y: np.ndarray, a: np.ndarray, e: np.ndarray,
                  s: np.ndarray, Kp: np.ndarray, Kd: np.ndarray) -> np.ndarray:
     """The Sadegh-Horowitz law (25), (35): L^T B1 u_p = known + Y a - K_d s - K_p e.
@@ -45,14 +51,23 @@ def position_law(known: np.ndarray, Y: np.ndarray, a: np.ndarray, e: np.ndarray,
     return known + Y @ a - Kd @ s - Kp @ e
 
 
+@njit(cache=True)
 def lyapunov(ML: np.ndarray, s: np.ndarray, e: np.ndarray, Kp: np.ndarray,
              a_tilde: np.ndarray | None = None, Gamma_inv: np.ndarray | None = None) -> float:
     """V = 1/2 s^T M_L s + 1/2 e^T K_p e of (27); with a_tilde = a_hat - a, V_a of (37)
     (plus 1/2 a_tilde^T Gamma^-1 a_tilde)."""
     V = 0.5 * s @ ML @ s + 0.5 * e @ Kp @ e
-    if a_tilde is not None and a_tilde.size:
-        V += 0.5 * a_tilde @ Gamma_inv @ a_tilde
+    if a_tilde is not None and Gamma_inv is not None:
+        if a_tilde.size:
+            V += 0.5 * a_tilde @ Gamma_inv @ a_tilde
     return float(V)
+
+
+@model_kernel
+def lyapunov_at(q, s, e, Kp, a_tilde, Gamma_inv, p):
+    """:func:`lyapunov` at configuration q, with M_L of the model ``p``."""
+    ML = fn.reduced(q, np.zeros(4), p)[0]
+    return lyapunov(ML, s, e, Kp, a_tilde, Gamma_inv)
 
 
 def position_ports(na: int, adaptive: bool) -> tuple[Ports, Ports]:
@@ -61,6 +76,37 @@ def position_ports(na: int, adaptive: bool) -> tuple[Ports, Ports]:
                 ("a_hat", na if adaptive else 0))
     out = Ports(("u_p", 4), ("e", 3), ("s", 3), ("Ys", na if adaptive else 0))
     return inp, out
+
+
+@model_kernel
+def position_out(t, x, u, P):
+    """The position controller's kernel: e, s of (25), then (25)/(35) solved for u_p on
+    the channels of the unconstrained coordinates."""
+    inp, outp, p, Kp, Kd, Lambda, a_true, free, channels, adaptive = P
+    i_q, i_dw, i_zd, i_dzd, i_ddzd, i_a = inp
+    o_up, o_e, o_s, o_ys = outp
+    q = np.ascontiguousarray(u[i_q[0]:i_q[1]])
+    dw = np.ascontiguousarray(u[i_dw[0]:i_dw[1]])
+    dzd = np.ascontiguousarray(u[i_dzd[0]:i_dzd[1]])
+    e = fn.zeta(q, p)[0][free] - u[i_zd[0]:i_zd[1]]
+    de = dw[free] - dzd
+    dzr, ddzr, s = sliding_variables(e, de, dzd, np.ascontiguousarray(u[i_ddzd[0]:i_ddzd[1]]),
+                                     Lambda)
+    known, Y, LtB1 = fn.position(q, dw, dzr, ddzr, p)
+    if adaptive:
+        a = np.ascontiguousarray(u[i_a[0]:i_a[1]])
+    else:
+        a = a_true
+    tau = position_law(known, Y, a, e, s, Kp, Kd)
+    y = np.zeros(o_ys[1])
+    up = np.zeros(o_up[1] - o_up[0])
+    up[channels] = np.linalg.solve(np.ascontiguousarray(LtB1[:, channels]), tau)
+    y[o_up[0]:o_up[1]] = up
+    y[o_e[0]:o_e[1]] = e
+    y[o_s[0]:o_s[1]] = s
+    if adaptive:
+        y[o_ys[0]:o_ys[1]] = Y.T @ s
+    return y
 
 
 def position_controller(model: NumericModel, Kp, Kd, Lambda, *, adaptive: bool = False,
@@ -72,36 +118,25 @@ def position_controller(model: NumericModel, Kp, Kd, Lambda, *, adaptive: bool =
     model : the controller's model; its unknown parameters are replaced by
         a_hat in the adaptive case.
     """
-    fn_w, fn_pos = model.fn.zeta, model.fn.position
-    p = model.p
-    free = index(model.free_w)
-    a_true = model.theta_vector()
+    kern = kernels(model)
+    p = f64(model.p)
+    free = np.asarray(model.free_w, dtype=np.int64)
+    a_true = f64(model.theta_vector())
     na = len(a_true)
     # input channels acting on unconstrained coordinates: u = (u_m, u_r) lines up with
     # w = (xi_1, q_r), so channel i drives w_i
-    channels = index([c for c in range(4) if c not in model.constrained_w])
+    channels = np.asarray([c for c in range(4) if c not in model.constrained_w], dtype=np.int64)
     inp, out = position_ports(na, adaptive)
-    i_q, i_dw, i_zd, i_dzd, i_ddzd, i_a = (inp[k] for k in
-                                           ("q", "dw", "zeta_d", "dzeta_d", "ddzeta_d", "a_hat"))
-    o_up, o_e, o_s, o_ys = (out[k] for k in ("u_p", "e", "s", "Ys"))
-    n_out = out.size
+    bounds = (inp.bounds(), out.bounds())
+
+    def pack(params):
+        return bounds + (p, f64(params["pos_Kp"]), f64(params["pos_Kd"]),
+                         f64(params["pos_Lambda"]), a_true, free, channels, bool(adaptive))
 
     def outfcn(t, x, u, params):
-        q, dw = u[i_q], u[i_dw]
-        e = fn_w(q, p)[0][free] - u[i_zd]
-        de = dw[free] - u[i_dzd]
-        dzr, ddzr, s = sliding_variables(e, de, u[i_dzd], u[i_ddzd], params["pos_Lambda"])
-        known, Y, LtB1 = fn_pos(q, dw, dzr, ddzr, p)
-        a = u[i_a] if adaptive else a_true
-        tau = position_law(known, Y, a, e, s, params["pos_Kp"], params["pos_Kd"])
-        y = np.zeros(n_out)
-        y[o_up][channels] = np.linalg.solve(LtB1[:, channels], tau)
-        y[o_e], y[o_s] = e, s
-        if adaptive:
-            y[o_ys] = Y.T @ s
-        return y
+        return kern.position_out(float(t), EMPTY, f64(u), pack(params))
 
     return block(None, outfcn, name=name, inputs=inp.labels, outputs=out.labels,
                  params={"pos_Kp": np.asarray(Kp, float), "pos_Kd": np.asarray(Kd, float),
                          "pos_Lambda": np.asarray(Lambda, float)},
-                 feedthrough=True)
+                 feedthrough=True, kernel=(kern.position_out, None, pack))

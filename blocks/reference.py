@@ -17,7 +17,10 @@ import numpy as np
 
 from ..derivation import NumericModel
 from ..errors import IntegrationError
-from .ports import Ports, block, index, solve
+from .kernels import fn, kernels, model_kernel
+from .ports import Ports, block, f64, solve
+
+EMPTY = np.zeros(0)
 
 
 def reference_outputs(k: int) -> Ports:
@@ -26,49 +29,76 @@ def reference_outputs(k: int) -> Ports:
                  ("ddw_d", 4), ("lambda_d", k))
 
 
+@model_kernel
+def reference_out(t, x, u, P):
+    """The reference block's kernel: (50), w_d on the constraint (Newton, warm-started from
+    the work array ``q``), w_d_dot = L zeta_d_dot, w_d_ddot = L zeta_d_ddot + L_dot zeta_d_dot."""
+    (ports, p, offset, amplitude, frequency, phase, lambda_d, q, free, cons, cons_q,
+     zeta_r, q_r_free) = P
+    o_z, o_dz, o_ddz, o_w, o_dw, o_ddw, o_lam = ports
+    arg = frequency * t + phase
+    s, c = np.sin(arg), np.cos(arg)
+    z = offset + amplitude * s
+    dz = amplitude * frequency * c
+    ddz = -amplitude * frequency * frequency * s
+    q[q_r_free] = z[zeta_r]
+    zero4 = np.zeros(4)
+    converged = False
+    for _ in range(20):
+        phi, dphi, L, _ = fn.tangent(q, zero4, p)
+        if np.abs(phi).max() < 1e-13:
+            converged = True
+            break
+        q[cons_q] = q[cons_q] - solve(dphi, phi)
+    if not converged:
+        raise IntegrationError("reference: the desired zeta_d leaves the constraint's reach")
+    w = np.empty(4)
+    w[free] = z
+    w[cons] = q[cons_q]
+    dw = L @ dz
+    Ldot = fn.tangent(q, dw, p)[3]
+    ddw = L @ ddz + Ldot @ dz
+    out = np.empty(o_lam[1])
+    out[o_z[0]:o_z[1]] = z
+    out[o_dz[0]:o_dz[1]] = dz
+    out[o_ddz[0]:o_ddz[1]] = ddz
+    out[o_w[0]:o_w[1]] = w
+    out[o_dw[0]:o_dw[1]] = dw
+    out[o_ddw[0]:o_ddw[1]] = ddw
+    out[o_lam[0]:o_lam[1]] = lambda_d
+    return out
+
+
+def _ints(idx) -> np.ndarray:
+    return np.asarray(idx, dtype=np.int64)
+
+
 class ReferenceCore:
     """Evaluates the reference; warm-starts the constraint solve from the last call."""
 
     def __init__(self, model: NumericModel):
         self.model = model
-        self.tangent = model.fn.tangent
-        self.p = model.p
-        self.free = index(model.free_w)
-        self.cons = index(model.constrained_w)
-        self.cons_q = index(model.constrained_q)
-        self.q = model.initial_state()  # q_2r on the constraint
+        self.kern = kernels(model)
+        self.p = f64(model.p)
+        self.free = _ints(model.free_w)
+        self.cons = _ints(model.constrained_w)
+        self.cons_q = _ints(model.constrained_q)
+        self.q = f64(model.initial_state())  # q_2r on the constraint
         # zeta components that are manipulator coordinates (w index i >= 2 is q index i + 3)
-        self.zeta_r = index([j for j, i in enumerate(model.free_w) if i >= 2])
-        self.q_r_free = index([i + 3 for i in model.free_w if i >= 2])
-        self.zero4 = np.zeros(4)
+        self.zeta_r = _ints([j for j, i in enumerate(model.free_w) if i >= 2])
+        self.q_r_free = _ints([i + 3 for i in model.free_w if i >= 2])
         #: the output ports :meth:`evaluate` fills
         self.ports = reference_outputs(len(model.inputs.constraint))
 
+    def pack(self, offset, amplitude, frequency, phase, lambda_d) -> tuple:
+        """The kernel's parameters (the work array ``q`` is the warm start)."""
+        return (self.ports.bounds(), self.p, f64(offset), f64(amplitude), f64(frequency),
+                f64(phase), f64(np.atleast_1d(lambda_d)), self.q, self.free, self.cons,
+                self.cons_q, self.zeta_r, self.q_r_free)
+
     def evaluate(self, t, offset, amplitude, frequency, phase, lambda_d):
-        arg = frequency * t + phase
-        s, c = np.sin(arg), np.cos(arg)
-        z = offset + amplitude * s
-        dz = amplitude * frequency * c
-        ddz = -amplitude * frequency * frequency * s
-        q = self.q
-        q[self.q_r_free] = z[self.zeta_r]
-        for _ in range(20):
-            phi, dphi, L, _ = self.tangent(q, self.zero4, self.p)
-            if np.abs(phi).max() < 1e-13:
-                break
-            q[self.cons_q] -= solve(dphi, phi)
-        else:
-            raise IntegrationError("reference: the desired zeta_d leaves the constraint's reach")
-        w = np.empty(4)
-        w[self.free] = z
-        w[self.cons] = q[self.cons_q]
-        dw = L @ dz
-        Ldot = self.tangent(q, dw, self.p)[3]
-        ddw = L @ ddz + Ldot @ dz
-        out, P = np.empty(self.ports.size), self.ports
-        out[P["zeta_d"]], out[P["dzeta_d"]], out[P["ddzeta_d"]] = z, dz, ddz
-        out[P["w_d"]], out[P["dw_d"]], out[P["ddw_d"]], out[P["lambda_d"]] = w, dw, ddw, lambda_d
-        return out
+        return self.kern.reference_out(float(t), EMPTY, EMPTY,
+                                       self.pack(offset, amplitude, frequency, phase, lambda_d))
 
 
 def reference(model: NumericModel, scenario_reference, lambda_d, name: str = "reference"):
@@ -76,10 +106,12 @@ def reference(model: NumericModel, scenario_reference, lambda_d, name: str = "re
     core = ReferenceCore(model)
     ref = scenario_reference
 
+    def pack(params):
+        return core.pack(params["ref_offset"], params["ref_amplitude"],
+                         params["ref_frequency"], params["ref_phase"], params["ref_lambda_d"])
+
     def outfcn(t, x, u, params):
-        return core.evaluate(t, params["ref_offset"], params["ref_amplitude"],
-                             params["ref_frequency"], params["ref_phase"],
-                             params["ref_lambda_d"])
+        return core.kern.reference_out(float(t), EMPTY, EMPTY, pack(params))
 
     sys = block(
         None, outfcn, name=name, inputs=[],
@@ -92,6 +124,7 @@ def reference(model: NumericModel, scenario_reference, lambda_d, name: str = "re
             "ref_lambda_d": np.atleast_1d(np.asarray(lambda_d, float)),
         },
         feedthrough=False,
+        kernel=(core.kern.reference_out, None, pack),
     )
     sys.core = core
     return sys

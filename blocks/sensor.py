@@ -14,24 +14,42 @@ Params  : sensor_tau
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from .ports import block, vec
+from .ports import block, f64, vec
 
 
+@njit(cache=True)
 def sensor_rate(lambda_h: np.ndarray, lambda_meas: np.ndarray, tau: float) -> np.ndarray:
     """The sensor's lag: lambda_meas_dot = (lambda_h - lambda_meas) / tau."""
     return (lambda_h - lambda_meas) / tau
 
 
+@njit(cache=True)
+def sensor_out(t, x, u, P):
+    """The sensor block's output kernel: the measured force is its state."""
+    return x.copy()
+
+
+@njit(cache=True)
+def sensor_upd(t, x, u, P):
+    """The sensor block's update kernel: :func:`sensor_rate`."""
+    return sensor_rate(u, x, P[0])
+
+
 def force_sensor(k: int = 1, tau: float = 1e-3, name: str = "sensor"):
     """The force-sensor block (see the module docstring)."""
 
+    def pack(params):
+        return (float(params["sensor_tau"]),)
+
     def updfcn(t, x, u, params):
-        return sensor_rate(u, x, params["sensor_tau"])
+        return sensor_upd(float(t), f64(x), f64(u), pack(params))
 
     def outfcn(t, x, u, params):
-        return x
+        return sensor_out(float(t), f64(x), f64(u), pack(params))
 
     return block(updfcn, outfcn, name=name, inputs=vec("lambda_h", k),
                  outputs=vec("lambda_meas", k), states=vec("lambda_meas_state", k),
-                 params={"sensor_tau": float(tau)}, feedthrough=False)
+                 params={"sensor_tau": float(tau)}, feedthrough=False,
+                 kernel=(sensor_out, sensor_upd, pack))

@@ -89,12 +89,12 @@ def generate_source(bundles: dict, header: str = "") -> str:
             pos += rows * cols
             if cols == 1 and not as_matrix:
                 body = ", ".join(entries)
-                lines.append(f"    {oname} = _array([{body}], dtype=float)")
+                lines.append(f"    {oname} = _array([{body}], dtype=np.float64)")
             else:
                 body = ", ".join(
                     "[" + ", ".join(entries[i * cols:(i + 1) * cols]) + "]" for i in range(rows)
                 )
-                lines.append(f"    {oname} = _array([{body}], dtype=float)")
+                lines.append(f"    {oname} = _array([{body}], dtype=np.float64)")
             results.append(oname)
         lines.append(f"    return {', '.join(results)}" + ("," if len(results) == 1 else ""))
         lines.append("")

@@ -1,6 +1,11 @@
 """The numeric model: generated functions bound to parameter values.
 
-Importing this module does not import SymPy; only a cache miss does.
+Importing this module does not import SymPy; only a cache miss does.  The
+generated functions exist twice over the same source file: as Python
+(``NumericModel.fn``) and compiled by numba (``NumericModel.jit``, each function
+``njit(cache=True)`` of the same code object, so numba's on-disk cache sits next
+to the generated module in the cache directory and is invalidated with it: a new
+derivation is a new file).  Importing this module does not import numba either.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from .parameters import (
 )
 
 _MODULES: dict[str, ModuleType] = {}
+_JIT: dict[str, ModuleType] = {}
 
 
 def generated_module(inputs: ModelInputs | None = None) -> ModuleType:
@@ -44,6 +50,31 @@ def generated_module(inputs: ModelInputs | None = None) -> ModuleType:
     return module
 
 
+def jitted_module(inputs: ModelInputs | None = None) -> ModuleType:
+    """The generated functions compiled by numba (``njit(cache=True)``), as a module.
+
+    The module is registered in ``sys.modules`` (as ``_posforce_jit_<key>``) so that
+    numba-compiled code elsewhere (:mod:`posforce.blocks.kernels`) can import its
+    functions; each compiles on its first call, or loads from numba's cache.
+    """
+    import sys
+
+    from numba import njit
+
+    source = generated_module(inputs)
+    name = "_posforce_jit_" + source.__name__.rsplit("_", 1)[-1]
+    if name in _JIT:
+        return _JIT[name]
+    module = ModuleType(name, f"numba-compiled functions of {source.__name__}")
+    for attr, value in vars(source).items():
+        if callable(value) and getattr(value, "__module__", None) == source.__name__:
+            setattr(module, attr, njit(cache=True)(value))
+    module.SOURCE = source
+    sys.modules[name] = module
+    _JIT[name] = module
+    return module
+
+
 class NumericModel:
     """The paper's model evaluated numerically.
 
@@ -53,7 +84,7 @@ class NumericModel:
 
     Parameters
     ----------
-    params : physical parameters by name (defaults: the paper and CONVENTIONS.md).
+    params : physical parameters by name (defaults: the paper and docs/conventions.md).
     inputs : derivation inputs (constraint, constrained coordinates, unknowns).
     lumped_override : values for a and/or b instead of m2 l2 / 2, m2 l2^2 / 3
         (a model with other values of the lumped parameters; see with_params).
@@ -82,6 +113,11 @@ class NumericModel:
         nw = 4
         self.constrained_w = [2 + names.index(c) - 5 for c in self.inputs.constrained]
         self.free_w = [i for i in range(nw) if i not in self.constrained_w]
+
+    @property
+    def jit(self) -> ModuleType:
+        """The generated functions compiled by numba (see :func:`jitted_module`)."""
+        return jitted_module(self.inputs)
 
     def with_params(self, **overrides: float) -> NumericModel:
         """A copy with some parameter values (or the lumped a, b) changed."""
@@ -175,7 +211,8 @@ class NumericModel:
         return f"phi = {' ; '.join(self.inputs.constraint)} = 0 with {vals}"
 
     def initial_state(self) -> np.ndarray:
-        """CONVENTIONS.md's initial configuration: all zero but q_2r on the constraint."""
+        """The default initial configuration (docs/conventions.md): q_2r on the constraint, all
+        else zero."""
         return self.solve_constrained(np.zeros(7))
 
 
@@ -203,4 +240,4 @@ def numeric_model(
     return NumericModel(params, inputs)
 
 
-__all__ = ["NumericModel", "numeric_model", "generated_module"]
+__all__ = ["NumericModel", "generated_module", "jitted_module", "numeric_model"]

@@ -27,14 +27,25 @@ SIGNALS: dict[str, tuple[str, str]] = {
 }
 
 
-def summarize(t: np.ndarray, signals: dict[str, np.ndarray], extra: dict | None = None) -> dict:
+def summarize(t: np.ndarray, signals: dict[str, np.ndarray], extra: dict | None = None,
+              dense: dict[str, np.ndarray] | None = None) -> dict:
     """Final and peak values of the errors, constraint and estimates.
 
-    Peaks are taken over the whole run, like the paper's figures; the final
-    ``e_lambda`` is signed.  ``extra`` (wall time, right-hand-side evaluations,
-    ...) is appended as given.
+    Peaks are taken over the whole run, like the paper's figures: over the output
+    grid and, given ``dense`` (the same signals at every accepted solver step and
+    the solver's dense output between, see ``RunResult.dense``), over those too,
+    so a peak between two output points is not missed.  The final ``e_lambda`` is
+    signed.  ``extra`` (wall time, right-hand-side evaluations, ...) is appended as
+    given.
     """
     t = np.asarray(t, dtype=float)
+
+    def peak(name: str, column: int | None = None) -> float:
+        parts = [signals[name]] + ([dense[name]] if dense and name in dense else [])
+        values = np.concatenate([np.asarray(v, dtype=float) for v in parts])
+        values = values if column is None else values[:, column]
+        return float(np.max(np.abs(values))) if values.size else 0.0
+
     e = np.asarray(signals["e"], dtype=float)
     el = np.asarray(signals["e_lambda"], dtype=float)[:, 0]
     phi = np.asarray(signals["phi"], dtype=float)[:, 0]
@@ -44,14 +55,19 @@ def summarize(t: np.ndarray, signals: dict[str, np.ndarray], extra: dict | None 
     }
     for i in range(e.shape[1]):
         out[f"final_abs_e{i + 1}"] = float(abs(e[-1, i]))
-        out[f"peak_abs_e{i + 1}"] = float(np.max(np.abs(e[:, i])))
+        out[f"peak_abs_e{i + 1}"] = peak("e", i)
     out["final_e_lambda"] = float(el[-1])
-    out["peak_abs_e_lambda"] = float(np.max(np.abs(el)))
+    out["peak_abs_e_lambda"] = peak("e_lambda", 0)
     out["final_abs_phi"] = float(abs(phi[-1]))
-    out["peak_abs_phi"] = float(np.max(np.abs(phi)))
+    out["peak_abs_phi"] = peak("phi", 0)
     if "a_hat" in signals and np.asarray(signals["a_hat"]).size:
         ah = np.asarray(signals["a_hat"], dtype=float)
         out["final_a_hat"] = [float(v) for v in ah[-1]]
+        both = np.concatenate([ah] + ([np.asarray(dense["a_hat"], float)]
+                                      if dense and "a_hat" in dense else []))
+        out["min_a_hat"] = [float(v) for v in both.min(axis=0)]
+        out["max_a_hat"] = [float(v) for v in both.max(axis=0)]
+        out["peak_abs_a_hat"] = [float(v) for v in np.abs(both).max(axis=0)]
     else:
         out["final_a_hat"] = None
     out.update(extra or {})

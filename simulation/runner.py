@@ -1,12 +1,25 @@
-"""The simulation step: integrate a diagram in segments, trace its signals, record them.
+"""The simulation step: integrate a diagram in chunks, trace its signals, record them.
 
-The horizon is integrated by one adaptive solver (scipy's ``RK45``, ``LSODA``,
-... stepped by hand, exactly as ``solve_ivp`` does) over the compiled diagram
-(:mod:`posforce.simulation.evaluate`).  Output points on a uniform grid come from the
-solver's dense output; every ``horizon / segments`` seconds of simulated time
-the new points are traced (all block outputs, the Lyapunov function, the
-drawing points) and handed to the recorder, so a run stopped midway keeps
-everything up to its last completed segment.
+The horizon is integrated by one adaptive solver over the diagram, on one of two
+engines (``[simulation] engine``, ``--engine``):
+
+* ``"compiled"`` (default): the diagram's compiled engine
+  (:mod:`posforce.simulation.engine`).  With ``method = "RK45"`` the integrator is
+  compiled too (:mod:`posforce.simulation.engine_rk45`, scipy's RK45 step for
+  step) and returns to Python in chunks; any other method is scipy's solver
+  stepping the compiled right-hand side.  A diagram with a block that has no
+  kernel (a user's own Python block) runs on the python engine, with one line on
+  stderr saying so.
+* ``"python"``: scipy's solver stepping the blocks' Python functions in the
+  schedule of :mod:`posforce.simulation.evaluate`.
+
+Output points on a uniform grid come from the solver's dense output; the new
+points are traced (all block outputs, the Lyapunov function, the drawing points)
+and handed to the recorder at every segment end (``horizon / segments``) and at
+least every :data:`FLUSH_WALL_S` seconds of wall time, so a run stopped midway
+keeps everything up to its last flush and a viewer sees the transient as it is
+computed.  Every accepted step's end point and the dense output at its midpoint
+are traced too (``RunResult.dense``): the run's peaks are taken over them as well.
 """
 
 from __future__ import annotations
@@ -38,6 +51,10 @@ MAX_STATE = 1e5
 #: right-hand-side evaluations one solver step, and a whole run, may take
 MAX_EVALS_PER_STEP = 20_000
 MAX_EVALS = 2_000_000
+#: the recorder gets what was integrated at least this often (wall time, seconds)
+FLUSH_WALL_S = 0.25
+#: accepted steps the compiled integrator takes before it returns to Python
+CHUNK_STEPS = 256
 
 
 @dataclass
@@ -45,7 +62,10 @@ class RunResult:
     """What a run produced (also when it stopped early).
 
     ``status`` is "completed", "interrupted" (Ctrl-C) or "failed" (solver or
-    model failure, with ``message``).
+    model failure, with ``message``).  ``t``, ``signals``: the output grid;
+    ``dense_t``, ``dense``: the same signals at every accepted solver step and at
+    the solver's dense output midway through it (what peaks are taken over, with
+    the grid).
     """
 
     case: str
@@ -58,10 +78,14 @@ class RunResult:
     #: names and true values of the estimated parameters (adaptive case)
     unknowns: list = field(default_factory=list)
     a_true: list = field(default_factory=list)
+    dense_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    dense: dict = field(default_factory=dict)
+    #: the engine the run used ("compiled" or "python")
+    engine: str = "python"
 
 
 class Tracer:
-    """Turns states on the output grid into the named signals of :data:`summary.SIGNALS`."""
+    """Turns states into the named signals of :data:`metrics.SIGNALS` (the python engine)."""
 
     def __init__(self, diagram: Diagram, compiled: CompiledDiagram):
         self.d = diagram
@@ -74,26 +98,39 @@ class Tracer:
         self.Gamma_inv = np.linalg.inv(as_matrix(g.Gamma, na)) if na else np.zeros((0, 0))
 
     def __call__(self, ts: np.ndarray, xs: np.ndarray) -> dict[str, np.ndarray]:
+        from .engine import signals_from
+
+        ts = np.asarray(ts, dtype=float)
         ys = np.array([self.c.outputs(t, x) for t, x in zip(ts, xs, strict=True)])
+        ys = ys.reshape(len(ts), self.c.n_outputs)
         ix = self.idx
-        sig = {name: ys[:, ix[name]] for name in
-               ("q", "dw", "zeta_d", "e", "lambda_h", "lambda_d", "phi", "u", "u_p", "u_f", "s")}
-        sig["zeta"] = sig["e"] + sig["zeta_d"]
-        sig["e_lambda"] = sig["lambda_h"] - sig["lambda_d"]
         adaptive = "a_hat" in ix
-        sig["a_hat"] = ys[:, ix["a_hat"]] if adaptive else np.zeros((len(ts), 0))
-        V = np.empty((len(ts), 1))
+        V = np.empty(len(ts))
+        points = np.empty((len(ts), len(DRAWING), 3))
         fn, p = self.model.fn, self.model.p
-        points = {name: np.empty((len(ts), 3)) for name in DRAWING}
-        for n, (q, s, e) in enumerate(zip(sig["q"], sig["s"], sig["e"], strict=True)):
-            at = sig["a_hat"][n] - self.d.a_true if adaptive else None
-            V[n, 0] = lyapunov(self.model.ML(q), s, e, self.Kp, at, self.Gamma_inv)
-            for name, value in zip(DRAWING, fn.drawing(q, p), strict=True):
-                points[name][n] = value
-        sig["V"] = V
-        for name, arr in points.items():
-            sig[f"p_{name}"] = arr
-        return sig
+        for n, y in enumerate(ys):
+            q = y[ix["q"]]
+            at = y[ix["a_hat"]] - self.d.a_true if adaptive else None
+            V[n] = lyapunov(self.model.ML(q), y[ix["s"]], y[ix["e"]], self.Kp, at,
+                            self.Gamma_inv)
+            for m, value in enumerate(fn.drawing(q, p)):
+                points[n, m] = value
+        return signals_from(ys, ix, V, points)
+
+
+def _is_interrupt(exc: BaseException | None) -> bool:
+    """A KeyboardInterrupt, possibly wrapped in the SystemError of a compiled function."""
+    for _ in range(8):
+        if exc is None or isinstance(exc, KeyboardInterrupt):
+            return exc is not None
+        if not isinstance(exc, SystemError):
+            return False
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
+def _notice(message: str) -> None:
+    print(f"posforce: {message}", file=sys.stderr, flush=True)
 
 
 def _progress(case: str, t: float, horizon: float, stream) -> None:
@@ -101,6 +138,124 @@ def _progress(case: str, t: float, horizon: float, stream) -> None:
     done = int(width * min(t / horizon, 1.0)) if horizon > 0 else width
     stream.write(f"\r{case:>12} [{'#' * done}{'.' * (width - done)}] t = {t:6.2f} / {horizon:g} s")
     stream.flush()
+
+
+def _engine_for(diagram: Diagram, compiled: CompiledDiagram, name: str):
+    """The compiled engine of the diagram, or None (python engine; a notice says why)."""
+    if name != "compiled":
+        return None
+    from .engine import NoKernel, compiled_engine
+
+    try:
+        return compiled_engine(diagram, compiled)
+    except NoKernel as exc:
+        _notice(f"block {exc} has no compiled kernel: running {diagram.case} on the "
+                "python engine")
+        return None
+
+
+class _Stepper:
+    """One step-by-step integration (scipy's solver, or the compiled RK45 in chunks).
+
+    ``advance(t_stop)`` integrates to ``t_stop`` at most (chunks of the compiled
+    integrator may stop earlier) and returns the new grid points (times, states) and
+    the peak samples (times, states): each accepted step's midpoint (dense output)
+    and end point.
+    """
+
+    def __init__(self, rhs_owner, engine, scenario: Scenario, x0: np.ndarray, grid: np.ndarray):
+        self.owner = rhs_owner
+        self.engine = engine
+        self.grid = grid
+        self.horizon = float(scenario.horizon)
+        self.rtol, self.atol = float(scenario.rtol), float(scenario.atol)
+        self.method = scenario.method
+        self.compiled_rk = engine is not None and scenario.method == "RK45"
+        self.t = 0.0
+        self.next_grid = 1
+        self.done = False
+        n = x0.size
+        if self.compiled_rk:
+            m = engine.module
+            self.y = np.ascontiguousarray(x0, dtype=np.float64).copy()
+            self.f = m.rhs(0.0, self.y, engine.P)
+            h0 = m.rk45_initial_step(0.0, self.y, self.f, self.horizon, self.rtol, self.atol,
+                                     engine.P)
+            self.state = np.array([0.0, h0, 2.0, 1.0, 0.0, 0.0])
+            self.K = np.zeros((7, n))
+            self.out_y = np.zeros((grid.size, n))
+            self.peak_t = np.zeros(2 * CHUNK_STEPS + 2)
+            self.peak_y = np.zeros((2 * CHUNK_STEPS + 2, n))
+        else:
+            self.solver = SOLVERS[scenario.method](rhs_owner.rhs, 0.0, x0, self.horizon,
+                                                   rtol=self.rtol, atol=self.atol)
+            self.min_step = 1e-12 * max(self.horizon, 1.0)
+            self.tiny_steps = 0
+
+    @property
+    def nfev(self) -> int:
+        if self.compiled_rk:
+            return int(self.state[2])
+        return int(self.owner.nfev)
+
+    def advance(self, t_stop: float):
+        if self.compiled_rk:
+            return self._advance_compiled(t_stop)
+        return self._advance_scipy()
+
+    def _advance_compiled(self, t_stop: float):
+        e, st = self.engine, self.state
+        gi0 = int(st[3])
+        status = e.module.rk45_advance(st, self.y, self.f, self.K, self.horizon, t_stop,
+                                       CHUNK_STEPS, self.rtol, self.atol, MAX_STATE,
+                                       float(MAX_EVALS), e.P, self.grid, self.out_y,
+                                       self.peak_t, self.peak_y)
+        self.t = float(st[0])
+        gi, npk = int(st[3]), int(st[4])
+        st[4] = 0.0
+        new = (self.grid[gi0:gi].copy(), self.out_y[gi0:gi].copy())
+        peaks = (self.peak_t[:npk].copy(), self.peak_y[:npk].copy())
+        if status == 1:
+            self.done = True
+        elif status == 2:
+            raise IntegrationError(f"the solver's step collapsed at t = {self.t:.6g} s "
+                                   "(diverging or too stiff)")
+        elif status == 3:
+            raise IntegrationError(f"the state diverged at t = {self.t:.4g} s "
+                                   f"(|x| > {MAX_STATE:g})")
+        elif status == 4:
+            raise BudgetExceeded(f"more than {MAX_EVALS} right-hand-side evaluations "
+                                 f"at t = {self.t:.6g} s")
+        return new, peaks
+
+    def _advance_scipy(self):
+        solver = self.solver
+        # a step that needs this many evaluations is a stalled integration
+        self.owner.budget = min(self.owner.nfev + MAX_EVALS_PER_STEP, MAX_EVALS)
+        t_old = solver.t
+        msg = solver.step()
+        if solver.status == "failed":
+            raise IntegrationError(f"solver failed at t = {solver.t:.4g} s: {msg}")
+        t_new = solver.t
+        # a diverging closed loop (e.g. gains of the wrong sign) would otherwise
+        # shrink the step forever
+        if not np.all(np.isfinite(solver.y)) or np.max(np.abs(solver.y)) > MAX_STATE:
+            raise IntegrationError(f"the state diverged at t = {t_new:.4g} s "
+                                   f"(|x| > {MAX_STATE:g})")
+        self.tiny_steps = self.tiny_steps + 1 if (solver.step_size or 0.0) < self.min_step else 0
+        if self.tiny_steps > 100:
+            raise IntegrationError(f"the solver's step collapsed below {self.min_step:g} s "
+                                   f"at t = {t_new:.6g} s (diverging or too stiff)")
+        dense = solver.dense_output()
+        hi = np.searchsorted(self.grid, t_new, side="right")
+        pts = self.grid[self.next_grid:hi]
+        xs = dense(pts).T if pts.size else np.zeros((0, solver.y.size))
+        self.next_grid = hi
+        mid = 0.5 * (t_old + t_new)
+        peaks = (np.array([mid, t_new]), np.array([dense(mid), solver.y.copy()]))
+        self.t = t_new
+        self.done = solver.status != "running"
+        return (pts.copy(), xs), peaks
 
 
 def simulate(
@@ -111,6 +266,8 @@ def simulate(
     progress: bool | None = None,
     force_loop: str | None = None,
     on_segment: Callable[[np.ndarray, dict], None] | None = None,
+    engine: str | None = None,
+    diagram: Diagram | None = None,
 ) -> RunResult:
     """Simulate one case of a scenario.
 
@@ -120,36 +277,52 @@ def simulate(
         (see :mod:`posforce.recording.writer`), or None.
     progress : draw a progress bar on stderr (default: when stderr is a terminal).
     force_loop : override of the scenario's force loop ("exact" or "sensor").
+    on_segment : called with each flushed chunk (t, signals), after the recorder.
+    engine : override of the scenario's engine ("compiled" or "python").
+    diagram : a diagram of the scenario's case to run instead of the one
+        :func:`build_diagram` assembles (e.g. with a block of one's own).
     """
-    diagram = build_diagram(scenario, case, force_loop=force_loop)
+    diagram = diagram or build_diagram(scenario, case, force_loop=force_loop)
     compiled = CompiledDiagram(diagram.system)
-    tracer = Tracer(diagram, compiled)
+    wall0 = time.perf_counter()
+    eng = _engine_for(diagram, compiled, engine or getattr(scenario, "engine", "compiled"))
+    tracer = eng.trace if eng is not None else Tracer(diagram, compiled)
+    owner = eng if eng is not None else compiled
     horizon = float(scenario.horizon)
     grid = np.arange(0.0, horizon + 0.5 * scenario.output_dt, scenario.output_dt)
     grid[-1] = min(grid[-1], horizon)
     bounds = np.linspace(0.0, horizon, int(scenario.segments) + 1)[1:]
     if progress is None:
         progress = sys.stderr.isatty()
-    solver_cls = SOLVERS[scenario.method]
 
     ts_all: list[np.ndarray] = []
     sig_all: list[dict] = []
-    pending_t: list[float] = [0.0]
-    pending_x: list[np.ndarray] = [diagram.x0.copy()]
+    dense_t: list[np.ndarray] = []
+    dense_all: list[dict] = []
+    pending_t: list[np.ndarray] = [np.zeros(1)]
+    pending_x: list[np.ndarray] = [diagram.x0.copy()[None, :]]
+    peak_t: list[np.ndarray] = [np.zeros(1)]
+    peak_x: list[np.ndarray] = [diagram.x0.copy()[None, :]]
     status, message = "completed", ""
-    integration_s = 0.0
-    trace_s = 0.0
-    record_s = 0.0
+    integration_s = trace_s = record_s = 0.0
+    compile_s = 0.0
+    last_flush = time.perf_counter()
 
     def flush() -> None:
-        nonlocal trace_s, record_s
+        nonlocal trace_s, record_s, last_flush
+        last_flush = time.perf_counter()
         if not pending_t:
             return
-        ts = np.array(pending_t)
-        xs = np.array(pending_x)
-        pending_t.clear()
-        pending_x.clear()
         t0 = time.perf_counter()
+        ts, xs = np.concatenate(pending_t), np.concatenate(pending_x)
+        pts, pxs = np.concatenate(peak_t), np.concatenate(peak_x)
+        pending_t.clear(), pending_x.clear(), peak_t.clear(), peak_x.clear()
+        if pts.size:
+            dense_t.append(pts)
+            dense_all.append(tracer(pts, pxs))
+        if ts.size == 0:
+            trace_s += time.perf_counter() - t0
+            return
         sig = tracer(ts, xs)
         trace_s += time.perf_counter() - t0
         ts_all.append(ts)
@@ -160,49 +333,45 @@ def simulate(
         if on_segment is not None:
             on_segment(ts, sig)
         record_s += time.perf_counter() - t0
+        last_flush = time.perf_counter()
 
-    wall0 = time.perf_counter()
     try:
         t0 = time.perf_counter()
-        solver = solver_cls(compiled.rhs, 0.0, diagram.x0, horizon,
-                            rtol=scenario.rtol, atol=scenario.atol)
+        if eng is not None:  # compile, or load from numba's cache, before the clock runs
+            eng.rhs(0.0, diagram.x0)
+            eng.trace(np.zeros(1), diagram.x0[None, :])
+            eng.nfev = 0
+        compile_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        stepper = _Stepper(owner, eng, scenario, diagram.x0, grid)
         integration_s += time.perf_counter() - t0
-        next_grid = 1
         seg = 0
-        min_step = 1e-12 * max(horizon, 1.0)
-        tiny_steps = 0
-        while solver.status == "running":
+        while not stepper.done:
             t0 = time.perf_counter()
-            # a step that needs this many evaluations is a stalled integration
-            compiled.budget = min(compiled.nfev + MAX_EVALS_PER_STEP, MAX_EVALS)
-            msg = solver.step()
-            if solver.status == "failed":
-                raise IntegrationError(f"solver failed at t = {solver.t:.4g} s: {msg}")
-            t_new = solver.t
-            # a diverging closed loop (e.g. gains of the wrong sign) would otherwise
-            # shrink the step forever
-            if not np.all(np.isfinite(solver.y)) or np.max(np.abs(solver.y)) > MAX_STATE:
-                raise IntegrationError(f"the state diverged at t = {t_new:.4g} s "
-                                   f"(|x| > {MAX_STATE:g})")
-            tiny_steps = tiny_steps + 1 if (solver.step_size or 0.0) < min_step else 0
-            if tiny_steps > 100:
-                raise IntegrationError(f"the solver's step collapsed below {min_step:g} s "
-                                   f"at t = {t_new:.6g} s (diverging or too stiff)")
-            hi = np.searchsorted(grid, t_new, side="right")
-            if hi > next_grid:
-                dense = solver.dense_output()
-                pts = grid[next_grid:hi]
-                xs = dense(pts).T
-                pending_t.extend(pts.tolist())
-                pending_x.extend(xs)
-                next_grid = hi
+            t_stop = bounds[seg] if seg < len(bounds) else horizon
+            (pts, xs), (kt, kx) = stepper.advance(t_stop)
+            if pts.size:
+                pending_t.append(pts)
+                pending_x.append(xs)
+            if kt.size:
+                peak_t.append(kt)
+                peak_x.append(kx)
             integration_s += time.perf_counter() - t0
-            while seg < len(bounds) and t_new >= bounds[seg] - 1e-12:
+            crossed = False
+            while seg < len(bounds) and stepper.t >= bounds[seg] - 1e-12:
                 seg += 1
+                crossed = True
+            if crossed or time.perf_counter() - last_flush >= FLUSH_WALL_S:
                 flush()
                 if progress:
-                    _progress(case, t_new, horizon, sys.stderr)
+                    _progress(case, stepper.t, horizon, sys.stderr)
     except KeyboardInterrupt:
+        status, message = "interrupted", "interrupted (Ctrl-C)"
+    except SystemError as exc:
+        # Ctrl-C while a compiled (numba) function runs surfaces as a SystemError whose
+        # context is the KeyboardInterrupt
+        if not _is_interrupt(exc):
+            raise
         status, message = "interrupted", "interrupted (Ctrl-C)"
     except BudgetExceeded as exc:
         status, message = "failed", (f"the integration stalled ({exc}): the closed loop "
@@ -213,11 +382,15 @@ def simulate(
         status, message = "failed", str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     finally:
         if status == "completed":
-            flush()
-        else:
-            # points integrated past the last completed segment are dropped
-            pending_t.clear()
-            pending_x.clear()
+            try:
+                flush()
+            except (KeyboardInterrupt, SystemError) as exc:  # Ctrl-C in the last flush
+                if not _is_interrupt(exc):
+                    raise
+                status, message = "interrupted", "interrupted (Ctrl-C)"
+        if status != "completed":
+            # points integrated since the last flush are dropped
+            pending_t.clear(), pending_x.clear(), peak_t.clear(), peak_x.clear()
         if progress:
             sys.stderr.write("\n")
     wall = time.perf_counter() - wall0
@@ -227,22 +400,39 @@ def simulate(
     else:
         t = np.zeros(0)
         signals = {}
+    if dense_all:
+        d_t = np.concatenate(dense_t)
+        dense = {k: np.concatenate([s[k] for s in dense_all]) for k in dense_all[0]}
+        keep = d_t <= (t[-1] if t.size else 0.0) + 1e-12  # not beyond what was recorded
+        d_t, dense = d_t[keep], {k: v[keep] for k, v in dense.items()}
+    else:
+        d_t, dense = np.zeros(0), {}
+    nfev = stepper.nfev if "stepper" in locals() else 0
     extra = {
         "status": status,
         "integration_wall_s": round(integration_s, 4),
-        "rhs_evaluations": int(compiled.nfev),
+        "rhs_evaluations": int(nfev),
         "trace_wall_s": round(trace_s, 4),
         "record_wall_s": round(record_s, 4),
+        "compile_wall_s": round(compile_s, 4),
         "total_wall_s": round(wall, 4),
-        "solver": scenario.method,
+        "solver": scenario.method + (" (compiled)" if eng is not None and
+                                     scenario.method == "RK45" else ""),
+        "engine": "compiled" if eng is not None else "python",
         "force_loop": force_loop or scenario.force_loop,
     }
-    summary = summarize(t, signals, extra) if t.size else dict(extra)
-    if recorder is not None:
-        recorder.finish(summary)
+    extra["status"] = status
+    summary = dict(extra)
+    try:
+        if t.size:
+            summary = summarize(t, signals, extra, dense=dense)
+    finally:  # the recording gets its end-of-run data even if Ctrl-C lands here
+        if recorder is not None:
+            recorder.finish(summary)
     return RunResult(case=case, t=t, signals=signals, summary=summary, status=status,
                      message=message, extra=extra, unknowns=list(scenario.unknowns),
-                     a_true=[float(v) for v in diagram.a_true])
+                     a_true=[float(v) for v in diagram.a_true], dense_t=d_t, dense=dense,
+                     engine=extra["engine"])
 
 
 def desired_path(scenario: Scenario, n: int = 1000) -> np.ndarray:

@@ -14,13 +14,13 @@ from pathlib import Path
 import control as ct
 import numpy as np
 import pytest
+
 from posforce.blocks.ports import block
+from posforce.errors import AlgebraicLoopError
 from posforce.simulation.diagram import build_diagram
 from posforce.simulation.evaluate import CompiledDiagram
 from posforce.simulation.runner import simulate
 from posforce.simulation.scenario import load_scenario
-
-from posforce.errors import AlgebraicLoopError
 
 SHORT = Path(__file__).resolve().parents[1] / "data" / "short.toml"
 BASE = ["plant", "reference", "position", "force", "allocation", "contact"]

@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import numpy as np
+
 from posforce.recording.reader import check_recording, read_recording
 from posforce.recording.schema import static_metadata
 from posforce.recording.writer import open_recording
@@ -13,7 +14,7 @@ from posforce.simulation.runner import simulate
 from posforce.simulation.scenario import paper_scenario
 
 
-def test_a_diverging_loop_fails_and_keeps_its_completed_segments(tmp_path):
+def test_a_diverging_loop_fails_and_keeps_what_it_flushed(tmp_path):
     # K_d of the wrong sign: V grows, the state runs away within a fraction of a second
     scenario = paper_scenario()
     scenario.gains.Kd = -100.0 * np.eye(3)
@@ -26,11 +27,10 @@ def test_a_diverging_loop_fails_and_keeps_its_completed_segments(tmp_path):
     t, signals, static = read_recording(recorder.path)
     assert 0.0 < t[-1] < scenario.horizon
     assert np.all(np.isfinite(signals["e"]))
-    # what was recorded ends with a completed segment: the last output point before a
-    # segment boundary (a multiple of horizon / segments)
-    seg = scenario.horizon / scenario.segments
-    boundary = np.ceil(t[-1] / seg - 1e-9) * seg
-    assert 0.0 <= boundary - t[-1] < scenario.output_dt
+    # what was recorded is what the run flushed (at segment ends and every
+    # runner.FLUSH_WALL_S of wall time): the run's own output grid, point for point
+    np.testing.assert_allclose(t, run.t, rtol=0, atol=1e-12)  # (a duration's round trip)
+    np.testing.assert_allclose(signals["e"], run.signals["e"], rtol=1e-6, atol=1e-12)
     problems = check_recording(t, signals, static)
     assert "run status: failed" in problems
     # and, knowing the scenario's horizon, that it stops short of it; nothing else
@@ -48,4 +48,12 @@ def test_the_cli_reports_a_failed_run_in_one_line_with_exit_1(tmp_path):
     assert proc.returncode == 1
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "diverged" in lines[0] and "Traceback" not in proc.stderr
-    assert (tmp_path / "out" / "adaptive.rrd").exists()
+    # it diverges within microseconds: either its initial point was recorded, or nothing
+    # was and no file is left (an empty recording would push the next run onto
+    # adaptive-1.rrd); never a recording without samples
+    path = tmp_path / "out" / "adaptive.rrd"
+    if "nothing recorded" in lines[0]:
+        assert not path.exists()
+    else:
+        assert "recorded up to t = 0.00 s" in lines[0]
+        assert read_recording(path)[0].size >= 1

@@ -1,0 +1,283 @@
+"""The compiled engine (posforce.simulation.engine): the same numbers as the python engine.
+
+The compiled right-hand side equals python-control's own evaluation of the
+diagram; runs on both engines agree (tight tolerances: to 1e-8 of each signal's
+peak, start-up transient included; default tolerances: adaptive after 2 s to 1e-3,
+nonadaptive throughout to 1e-6); a user's own Python block runs on the python
+engine with one notice; a second process loads every compiled function from
+numba's cache; peaks are taken between output points; the recorder is fed
+between segments.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+from dataclasses import replace
+from pathlib import Path
+
+import control as ct
+import numpy as np
+import pytest
+
+from posforce.blocks.ports import vec
+from posforce.errors import ScenarioError
+from posforce.simulation import runner
+from posforce.simulation.diagram import build_diagram
+from posforce.simulation.engine import NoKernel, compiled_engine
+from posforce.simulation.evaluate import CompiledDiagram
+from posforce.simulation.runner import simulate
+from posforce.simulation.scenario import load_scenario, paper_scenario, scenario_from_dict
+
+SHORT = Path(__file__).resolve().parents[1] / "data" / "short.toml"
+VARIANTS = [("nonadaptive", "exact"), ("nonadaptive", "sensor"), ("adaptive", "exact"),
+            ("adaptive", "sensor")]
+RECORDED = ("q", "dw", "e", "lambda_h", "e_lambda", "phi", "u", "u_p", "u_f", "s", "a_hat", "V",
+            "p_tip")
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario(SHORT)
+
+
+def _states(d, rng, n):
+    out = []
+    for _ in range(n):
+        x = d.x0.copy()
+        x[:7] += rng.uniform(-0.3, 0.3, 7)
+        x[7:11] = rng.uniform(-1.0, 1.0, 4)
+        x[11:] += rng.uniform(-0.5, 0.5, x.size - 11)
+        out.append((float(rng.uniform(0.0, 20.0)), x))
+    return out
+
+
+@pytest.mark.parametrize(("case", "loop"), VARIANTS, ids=[f"{c}-{x}" for c, x in VARIANTS])
+def test_the_compiled_right_hand_side_equals_python_controls_evaluation(scenario, case, loop):
+    d = build_diagram(scenario, case, force_loop=loop)
+    eng = compiled_engine(d)
+    rng = np.random.default_rng(3)
+    for t, x in [(0.0, d.x0.copy())] + _states(d, rng, 6):
+        want = d.system._rhs(t, x, np.zeros(0))
+        got = eng.rhs(t, x)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.max(np.abs(want)))
+        _, ylist = d.system._compute_static_io(t, x, np.zeros(0))
+        y = eng.outputs(t, x)
+        np.testing.assert_allclose(y, ylist[:y.size], rtol=1e-12,
+                                   atol=1e-12 * np.max(np.abs(ylist)))
+
+
+def test_a_wrong_gain_in_the_compiled_engine_is_caught(scenario):
+    """The comparison above can fail: the engine's parameters are its own arguments."""
+    d = build_diagram(scenario, "nonadaptive")
+    eng = compiled_engine(d)
+    i = [s.name for s in d.system.syslist].index("position")
+    P = list(eng.P)
+    P[i] = P[i][:3] + (1.01 * P[i][3],) + P[i][4:]  # K_p one per cent off
+    eng.P = tuple(P)
+    x = d.x0.copy()
+    x[7:11] = 0.5
+    want = d.system._rhs(0.5, x, np.zeros(0))
+    assert np.max(np.abs(eng.rhs(0.5, x) - want)) > 1e-6 * np.max(np.abs(want))
+
+
+def test_the_compiled_integrator_steps_as_scipys_rk45(scenario):
+    """engine_rk45 is scipy's RK45 step for step: same evaluations, same trajectory."""
+    s = replace(scenario, horizon=0.3, method="RK45", segments=1)
+    fast = simulate(s, "nonadaptive", progress=False)
+    slow = simulate(s, "nonadaptive", progress=False, engine="python")
+    assert fast.summary["solver"] == "RK45 (compiled)" and slow.summary["solver"] == "RK45"
+    assert fast.extra["rhs_evaluations"] == slow.extra["rhs_evaluations"]
+    np.testing.assert_allclose(fast.signals["q"], slow.signals["q"], rtol=0, atol=1e-9)
+
+
+def _agree(a, b, rel, after=0.0, floor=1e-12):
+    """Every recorded signal within rel of its peak (plus ``floor``, for phi: roundoff on
+    the constraint, ~1e-13 m, whose 'peak' is noise)."""
+    keep = a.t >= after
+    np.testing.assert_array_equal(a.t, b.t)
+    for name in RECORDED:
+        x, y = a.signals[name][keep], b.signals[name][keep]
+        if not x.size:
+            continue
+        scale = max(float(np.max(np.abs(y))), 1e-300)
+        err = float(np.max(np.abs(x - y)))
+        assert err <= rel * scale + floor, (name, err, scale)
+
+
+@pytest.mark.parametrize("case", ["nonadaptive", "adaptive"])
+def test_at_tight_tolerances_the_engines_agree_to_1e_8_of_each_peak(case):
+    """rtol 1e-10, atol 1e-12, against the python engine's DOP853, transient included.
+
+    The same solver on the compiled engine agrees to 1e-8; another solver (the compiled
+    RK45, LSODA) too in the nonadaptive case, while in the adaptive transient the
+    reference's own integration error is larger than that (DOP853 at rtol 1e-10 and at
+    1e-12 differ by 6e-8 of the peak of b_hat), so there they agree to 1e-6.
+    """
+    s = replace(paper_scenario(), horizon=0.5, segments=2, rtol=1e-10, atol=1e-12)
+    ref = simulate(replace(s, method="DOP853"), case, engine="python", progress=False)
+    assert ref.engine == "python"
+    for method in ("DOP853", "RK45", "LSODA"):
+        run = simulate(replace(s, method=method), case, engine="compiled", progress=False)
+        assert run.engine == "compiled"
+        rel = 1e-8 if method == "DOP853" or case == "nonadaptive" else 1e-6
+        _agree(run, ref, rel)
+
+
+def test_at_default_tolerances_the_engines_agree_after_the_transient():
+    s = replace(paper_scenario(), horizon=4.0, segments=4)
+    for case, rel, after in (("nonadaptive", 1e-6, 0.0), ("adaptive", 1e-3, 2.0)):
+        fast = simulate(s, case, progress=False)
+        slow = simulate(s, case, engine="python", progress=False)
+        _agree(fast, slow, rel, after)
+
+
+def test_input_output_response_on_the_diagram_agrees_with_the_compiled_engine(scenario):
+    s = replace(scenario, horizon=0.15, segments=1, output_dt=0.05)
+    d = build_diagram(s, "adaptive")
+    run = simulate(s, "adaptive", progress=False)
+    resp = ct.input_output_response(d.system, run.t, 0.0, d.x0, solve_ivp_method=s.method,
+                                    solve_ivp_kwargs={"rtol": s.rtol, "atol": s.atol},
+                                    return_x=True)
+    q = resp.states[:7].T
+    np.testing.assert_allclose(q, run.signals["q"], rtol=0, atol=1e-5)
+
+
+def _saturated(d, limit):
+    """The diagram with a torque saturation (a plain Python block) before the plant."""
+    subs = list(d.system.syslist)
+    i = [s.name for s in subs].index("allocation")
+    alloc = subs[i].copy(name="allocation")
+    alloc.update_names(outputs=vec("u_cmd", 4))
+    sat = ct.nlsys(None, lambda t, x, u, p: np.clip(u, -limit, limit), name="saturation",
+                   inputs=vec("u_cmd", 4), outputs=vec("u", 4))
+    subs[i] = alloc
+    subs.append(sat)
+    system = ct.interconnect(subs, inplist=[], outlist=d.outlist, name="saturated",
+                             check_unused=False)
+    return replace(d, system=system, x0=np.concatenate((d.x0, np.zeros(0))))
+
+
+def test_a_users_python_block_runs_on_the_python_engine_with_one_notice(scenario, capfd):
+    s = replace(scenario, horizon=0.2, segments=1)
+    d = build_diagram(s, "nonadaptive")
+    limit = 200.0
+    sat = _saturated(d, limit)
+    with pytest.raises(NoKernel, match="saturation"):
+        compiled_engine(sat)
+    capfd.readouterr()
+    run = simulate(s, "nonadaptive", diagram=sat, progress=False)
+    err = capfd.readouterr().err.strip().splitlines()
+    assert run.status == "completed" and run.engine == "python"
+    assert len(err) == 1 and "saturation" in err[0] and "python engine" in err[0], err
+    assert np.max(np.abs(run.signals["u"])) <= limit
+    free = simulate(s, "nonadaptive", progress=False)
+    assert np.max(np.abs(free.signals["u"])) > limit  # the saturation acts
+
+
+def test_the_engine_key_is_validated():
+    with pytest.raises(ScenarioError, match=r"\[simulation\] engine = 'fast'"):
+        scenario_from_dict({"simulation": {"engine": "fast"}})
+    assert scenario_from_dict({"simulation": {"engine": "python"}}).engine == "python"
+    assert paper_scenario().engine == "compiled"
+
+
+PROBE = textwrap.dedent("""
+    import json, sys
+    from dataclasses import replace
+    from posforce.simulation.scenario import paper_scenario
+    from posforce.simulation.runner import simulate
+    from posforce.simulation.engine import compiled_engine
+    from posforce.simulation.diagram import build_diagram
+    import numba
+    s = replace(paper_scenario(), horizon=0.05, segments=1, method="RK45")
+    for case in ("nonadaptive", "adaptive"):
+        simulate(s, case, progress=False)
+    eng = compiled_engine(build_diagram(s, "adaptive"))
+    mods = [eng.module, sys.modules[eng.module.k0_plant_out.py_func.__module__]]
+    import posforce.blocks.position as pos, posforce.blocks.force as frc
+    mods += [pos, frc]
+    hits = misses = 0
+    for m in mods:
+        for v in vars(m).values():
+            if isinstance(v, numba.core.registry.CPUDispatcher):
+                hits += sum(v.stats.cache_hits.values())
+                misses += sum(v.stats.cache_misses.values())
+    print(json.dumps({"hits": hits, "misses": misses}))
+""")
+
+
+def test_a_second_process_loads_the_compiled_engine_from_the_cache():
+    import json
+
+    def run():
+        out = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True,
+                             timeout=900, check=True).stdout
+        return json.loads(out.strip().splitlines()[-1])
+
+    run()  # compiles what is not cached yet
+    second = run()
+    assert second["misses"] == 0, second
+    # the engine's entry points (rhs, trace, the integrator) load from the cache; the
+    # kernels and laws they call are linked into them and are not compiled again
+    assert second["hits"] >= 4, second
+
+
+def test_peaks_do_not_grow_when_the_output_grid_is_ten_times_finer():
+    s = replace(paper_scenario(), horizon=0.3, segments=1, output_dt=0.01)
+    coarse = simulate(s, "adaptive", progress=False)
+    fine = simulate(replace(s, output_dt=0.001), "adaptive", progress=False)
+    for key in ("peak_abs_e_lambda", "peak_abs_e3"):
+        assert fine.summary[key] <= coarse.summary[key] * (1 + 1e-6), key
+    assert fine.summary["peak_abs_a_hat"][0] <= coarse.summary["peak_abs_a_hat"][0] * (1 + 1e-6)
+    # and the grid alone would have missed the peak of the transient
+    grid_peak = float(np.max(np.abs(coarse.signals["e_lambda"])))
+    assert coarse.summary["peak_abs_e_lambda"] > grid_peak
+    assert coarse.dense_t.size > 0 and np.all(np.diff(coarse.dense_t) > 0)
+
+
+class _Recorder:
+    def __init__(self):
+        self.calls = []
+
+    def log_segment(self, t, signals):
+        self.calls.append(np.asarray(t).copy())
+
+    def finish(self, summary):
+        self.summary = summary
+
+
+def test_the_recorder_is_fed_between_segment_ends(monkeypatch, scenario):
+    s = replace(scenario, horizon=0.5, segments=1)
+    monkeypatch.setattr(runner, "FLUSH_WALL_S", 0.0)  # flush after every chunk
+    rec = _Recorder()
+    run = simulate(s, "nonadaptive", recorder=rec, progress=False)
+    assert run.status == "completed"
+    assert len(rec.calls) > 3  # one segment, yet several flushes
+    np.testing.assert_array_equal(np.concatenate(rec.calls), run.t)
+
+
+def test_an_interrupt_keeps_everything_up_to_the_last_flush(monkeypatch, scenario):
+    s = replace(scenario, horizon=1.0, segments=1)
+    monkeypatch.setattr(runner, "FLUSH_WALL_S", 0.0)
+    rec = _Recorder()
+
+    def stop_late(t, signals):
+        if t[-1] > 0.5:
+            raise KeyboardInterrupt
+
+    run = simulate(s, "nonadaptive", recorder=rec, progress=False, on_segment=stop_late)
+    assert run.status == "interrupted"
+    assert 0.5 < run.t[-1] < 1.0
+    np.testing.assert_array_equal(np.concatenate(rec.calls), run.t)
+    assert rec.summary["status"] == "interrupted"
+
+
+def test_the_compiled_schedule_is_the_python_one(scenario):
+    d = build_diagram(scenario, "adaptive")
+    c = CompiledDiagram(d.system)
+    text = compiled_engine(d, c).path.read_text()
+    names = [c.blocks[i]["name"] for i in c.rhs_order]
+    assert names.index("plant") < names.index("position") < names.index("allocation")
+    assert "contact" not in names and "rhs = njit(cache=True)(rhs)" in text
