@@ -27,6 +27,12 @@ vectors use one index, ``"D7"``.  :data:`PRINTED` is keyed by equation:
 ``"46"``  R, 2x2, and ``"det R"``: the printed claim det R = 1/e
 ``"48"``  J_zeta, 1x4
 ========  ===================================================================
+
+:data:`STATEMENTS` holds the printed statements that are not matrix entries (the
+block formulas of (10) and (14), the relations (18)-(34)) as text in a small matrix
+notation, :data:`SOURCES` the statement each one says it comes from, and
+:data:`NOTES` the readings taken of ambiguous places; the paper check reads all
+of them from here.
 """
 
 from __future__ import annotations
@@ -209,64 +215,68 @@ def entry_name(equation: str, i: int, j: int = 0) -> str:
     return f"{letter}{i + 1}" if cols == 1 else f"{letter}{i + 1}{j + 1}"
 
 
-def printed_matrix(equation: str) -> sp.Matrix:
-    """The printed matrix of an equation as a full SymPy Matrix (zeros where printed)."""
-    letter, rows, cols = _SHAPES[equation]
-    entries = PRINTED[equation]
-    return sp.Matrix(rows, cols, lambda i, j: entries[entry_name(equation, i, j)])
+# ------------------------------------------------------------ printed statements
+#: The printed statements of sections 2-4 that are not entries of a matrix: block
+#: formulas of (10) and (14) and the relations (18)-(34), VERBATIM, as
+#: ``{(equation, entry): (left side, right side)}`` in a small matrix notation that
+#: :mod:`verification.paper_check` evaluates numerically: names, ``@`` (matrix
+#: product), ``*`` (by a scalar), ``+``, ``-``, ``.T`` (transpose), ``inv(...)``.
+#:
+#: Vocabulary (the paper's symbols; the checker gives each a value):
+#:   Qv, Qva, Qav, Qa / Cv, Cva, Cav, Ca  blocks of Q (40) and C (41), platform first
+#:   G, Gdot, R, Rdot, B                    (45), (46), their time derivatives, B of (2)
+#:   Da                                     the q_r block of D
+#:   M_11 .. C_22, B_11                     blocks of the model (10) in (eta, q_r_dot)
+#:   M1_11 .. C1_22, D1_1, D1_2, B1_11      blocks of M1, C1, D1, B1 of (14)
+#:   M1, C1, D1, B1, Jw (= J_xi), L, Z      the matrices of (13)-(23) at the point
+#:   dzeta, ddzeta, dw, ddw                 zeta_dot, zeta_ddot, w_dot, w_ddot
+#:   u, u_p, u_f, lambda_h, lambda_d        input, its position part (24), force part,
+#:                                          contact force, desired force
+#:   e_lambda, e_w, de_w, dde_w, ddw_des    lambda_h - lambda_d, w - w_d and its
+#:                                          derivatives, w_d_ddot
+#:   Kf, K0, K1                             the (scalar) gains of (26); I the identity
+#:   C_L, Jdot_dw                           C_L of (21) and J_xi_dot w_dot as derived; 0
+#:
+#: Readings: (19)'s "C1 zeta_dot" and (21)'s "C_L = L^T C1" are transcribed as
+#: printed (their dimensions do not match); (23)'s "(J M1^-1 J)^-1" likewise.
+STATEMENTS: dict[tuple[str, str], tuple[str, str]] = {
+    ("10", "M block 11"): ("M_11", "G.T @ Qv @ G"),
+    ("10", "M block 12"): ("M_12", "G.T @ Qva"),
+    ("10", "M block 21"): ("M_21", "Qav @ G"),
+    ("10", "M block 22"): ("M_22", "Qa"),
+    ("10", "C block 11"): ("C_11", "G.T @ (Cv @ G + Qv @ Gdot)"),
+    ("10", "C block 12"): ("C_12", "G.T @ Cva"),
+    ("10", "C block 21"): ("C_21", "Cav @ Gdot + Qav @ G"),
+    ("10", "C block 22"): ("C_22", "Ca"),
+    ("10", "B block 11"): ("B_11", "G.T @ B"),
+    ("14", "M1 block 11"): ("M1_11", "R.T @ G.T @ Qv @ G @ R"),
+    ("14", "M1 block 12"): ("M1_12", "R.T @ G.T @ Qva"),
+    ("14", "M1 block 21"): ("M1_21", "Qav @ G @ R"),
+    ("14", "M1 block 22"): ("M1_22", "Qa"),
+    ("14", "C1 block 11"): ("C1_11", "R.T @ G.T @ (Cv @ G @ R + Qv @ (Gdot @ R + G @ Rdot))"),
+    ("14", "C1 block 12"): ("C1_12", "R.T @ G.T @ Cva"),
+    ("14", "C1 block 21"): ("C1_21", "Cav @ G @ R + Qav @ (G @ Rdot + Gdot @ R)"),
+    ("14", "C1 block 22"): ("C1_22", "Ca"),
+    ("14", "D1 block 1"): ("D1_1", "0"),
+    ("14", "D1 block 2"): ("D1_2", "Da"),
+    ("14", "B1 block 11"): ("B1_11", "R.T @ G.T @ B"),
+    ("18", "L^T J_xi^T"): ("L.T @ Jw.T", "0"),
+    ("19", "reduced dynamics"): ("M1 @ L @ ddzeta + C1 @ dzeta + D1", "B1 @ u + Jw.T @ lambda_h"),
+    ("21", "C_L"): ("C_L", "L.T @ C1"),
+    ("22", "Jdot_xi w_dot on the constraint"): ("Jdot_dw", "0"),
+    ("23", "Z"): ("Z", "inv(Jw @ inv(M1) @ Jw) @ Jw @ inv(M1)"),
+    ("23", "lambda_h"): ("lambda_h", "Z @ (C1 @ dw + D1 - B1 @ u)"),
+    ("33", "lambda_h rewritten"): ("lambda_h", "-(Z @ M1 @ ddw) + u_f"),
+    ("33", "lambda_h"): ("lambda_h", "-(Z @ M1 @ ddw) + Z @ M1 @ (ddw_des - K1 * de_w - K0 * e_w)"
+                         " + lambda_d - Kf * e_lambda"),
+    ("34", "force error"): ("(1 + Kf) * e_lambda", "-(Z @ M1 @ (dde_w + K1 * de_w + K0 * e_w))"),
+}
 
-
-def Q() -> sp.Matrix:
-    """Printed Q of (40)."""
-    return printed_matrix("40")
-
-
-def C() -> sp.Matrix:
-    """Printed C of (41)."""
-    return printed_matrix("41")
-
-
-def D() -> sp.Matrix:
-    """Printed D (below (41)) as a 7-vector (0, ..., 0, D_a)."""
-    return printed_matrix("D")
-
-
-def A() -> sp.Matrix:
-    """Printed A of (42)."""
-    return printed_matrix("42")
-
-
-def G() -> sp.Matrix:
-    """Printed G of (45), with the capital L_print, R_print."""
-    return printed_matrix("45")
-
-
-def R() -> sp.Matrix:
-    """Printed R of (46)."""
-    return printed_matrix("46")
-
-
-def J_zeta() -> sp.Matrix:
-    """Printed J_zeta of (48)."""
-    return printed_matrix("48")
-
-
-#: (10), (14), (19)-(23), (33)-(34): the printed statements as text (checked numerically)
-STATEMENTS: dict[str, str] = {
-    "10 M": "[[G^T Qv G, G^T Qva], [Qav G, Qa]]",
-    "10 C": "[[G^T (Cv G + Qv Gdot), G^T Cva], [Cav Gdot + Qav G, Ca]]",
-    "10 B": "[[G^T B, 0], [0, I]]",
-    "14 M1": "[[R^T G^T Qv G R, R^T G^T Qva], [Qav G R, Qa]]",
-    "14 C1": (
-        "[[R^T G^T [Cv G R + Qv (Gdot R + G Rdot)], R^T G^T Cva], "
-        "[Cav G R + Qav (G Rdot + Gdot R), Ca]]"
-    ),
-    "14 D1": "(0, D_a)",
-    "14 B1": "[[R^T G^T B, 0], [0, I]]",
-    "18": "L^T J_xi^T = 0",
-    "19": "M1 L zeta_dd + C1 zeta_d + D1 = B1 u + J_xi^T lambda_h",
-    "21 C_L": "C_L = L^T C1",
-    "23": "lambda_h = (J M1^-1 J)^-1 J M1^-1 (C1 w_d + D1 - B1 u) = Z (C1 w_d + D1 - B1 u)",
-    "33": "lambda_h = -Z M1 w_dd + u_f",
-    "34": "(I + K_f) e_lambda = -Z M1 (e_w_dd + K1 e_w_d + K0 e_w)",
+#: the statement each one says it is obtained from ("(23) can be rewritten as ...");
+#: the correction search may borrow that statement's right side, with the position
+#: part u_p of the input (24) in place of u
+SOURCES: dict[tuple[str, str], tuple[str, str]] = {
+    ("33", "lambda_h rewritten"): ("23", "lambda_h"),
+    ("33", "lambda_h"): ("23", "lambda_h"),
+    ("34", "force error"): ("23", "lambda_h"),
 }

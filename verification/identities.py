@@ -5,6 +5,15 @@ Each ``check_*`` function takes a *model-like* object (default: the derived
 checks, so a test can hand it a copy with one matrix corrupted
 (:func:`corrupted`).  Each returns a :class:`CheckResult`.
 
+Three checks evaluate the software's own objects instead (``numeric``: the
+:class:`~posforce.derivation.numeric.NumericModel` whose generated module the
+blocks run, default: the one generated for the model's inputs):
+:func:`check_Z_inverse` and :func:`check_Z_annihilates_tangent` take the Z M1 the
+force block computes (its generated ``force`` function and
+:func:`posforce.blocks.force.z_m1`), and :func:`check_generated_matches_symbolic`
+compares every generated function with the symbolic matrices at random points,
+which carries the identities proven symbolically over to the code that runs.
+
 Method: an identity is first attempted symbolically -- ``sp.expand`` of the
 residual, then, if needed, a trigonometric normal form (``expand_trig``, clear
 denominators, reduce modulo ``sin^2 + cos^2 - 1`` for every angle), which is a
@@ -511,56 +520,175 @@ def check_tangent_orthogonal(
                      "L^T J_w^T == 0")
 
 
-def _numeric_Z(M1: np.ndarray, Jw: np.ndarray) -> np.ndarray:
-    """Z = (J_w M1^-1 J_w^T)^-1 J_w M1^-1 of (23)."""
-    X = np.linalg.solve(M1, Jw.T)
-    return np.linalg.solve(Jw @ X, X.T)
+# =============================================================== the software's objects
+def _software(model, numeric):
+    """The numeric model whose generated functions the software runs (default: the one
+    generated for ``model``'s derivation inputs)."""
+    if numeric is not None:
+        return numeric
+    from ..derivation.numeric import NumericModel
+
+    return NumericModel(inputs=model.inputs)
 
 
-def _z_samples(model, extra: Sequence[sp.MatrixBase], samples: int, seed: int):
-    """(Z, *extra) at the sampled points; Z from ``model.Z`` if given, else from M1, J_w."""
-    Z = getattr(model, "Z", None)
-    if Z is not None and not callable(Z):
-        return [(v[0], *v[1:]) for v in evaluate(model, [Z, *extra], samples, seed)], "model.Z"
-    values = evaluate(model, [model.M1, model.Jw, *extra], samples, seed)
-    return [(_numeric_Z(v[0], v[1]), *v[2:]) for v in values], "Z computed from M1 and J_w"
+def _arrays(model, point: dict[sp.Symbol, float]) -> dict[str, np.ndarray]:
+    """A sampled point as the argument vectors of the generated functions."""
+    return {group: np.array([point[s] for s in syms], dtype=float)
+            for group, syms in _symbol_groups(model)}
 
 
-def check_Z_inverse(model=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> CheckResult:
-    """Z J_w^T = I with Z = (J_w M1^-1 J_w^T)^-1 J_w M1^-1, (23) (numeric).
+def _z_m1():
+    """The Z M1 of (23) the force block computes: :func:`posforce.blocks.force.z_m1`,
+    looked up at call time (what the block reads)."""
+    from ..blocks import force as force_block
 
-    Uses ``model.Z`` (a SymPy matrix) if the model has one, else computes Z
-    numerically from ``model.M1`` and ``model.Jw``.
+    return force_block.z_m1
+
+
+def _force_block_z_m1(model, numeric, extra: Sequence[sp.MatrixBase], samples: int,
+                      seed: int):
+    """At the sampled points: the force block's Z M1 (its generated ``force`` function
+    and :func:`~posforce.blocks.force.z_m1`) and the symbolic ``extra`` matrices.
+
+    Returns (list of (Z M1, *extra values), error text or None).
+    """
+    fn = _software(model, numeric).fn
+    z_m1 = _z_m1()
+    points = sample_points(model, samples, seed)
+    values = evaluate(model, list(extra), samples, seed)
+    out = []
+    for point, ex in zip(points, values, strict=True):
+        a = _arrays(model, point)
+        try:
+            M1, Jw = fn.force(a["q"], a["p"])[:2]
+            ZM1 = np.asarray(z_m1(M1, Jw), dtype=float)
+        except Exception as exc:  # noqa: BLE001 - whatever breaks it, the check fails
+            first = (str(exc).splitlines() or [""])[0]
+            return [], f"the force block's Z M1 cannot be evaluated: {type(exc).__name__}: {first}"
+        out.append((ZM1, *ex))
+    return out, None
+
+
+def check_Z_inverse(model=None, samples: int = DEFAULT_SAMPLES, seed: int = 0,
+                    numeric=None) -> CheckResult:
+    """Z J_w^T = I, (23), for the Z M1 the force block computes.
+
+    Z M1 comes from the software's own path: the generated ``force`` function (M1,
+    J_w) and :func:`posforce.blocks.force.z_m1`.  Z = (Z M1) M1^-1 and J_w are then
+    taken from the derivation (the symbolic M1, J_w), so a wrong M1 or J_w inside
+    the force block's Z, or a wrong formula in ``z_m1``, makes the residual nonzero.
     """
     M = _model(model)
-    values, source = _z_samples(M, [M.Jw], samples, seed)
+    values, error = _force_block_z_m1(M, numeric, [M.M1, M.Jw], samples, seed)
+    name, eq = "Z J_w^T = I (the force block's Z M1)", "(23)"
+    if error:
+        return CheckResult(name, eq, False, "numeric", float("inf"), samples, error)
     worst = 0.0
-    for Z, Jw in values:
-        worst = max(worst, _max_abs(Z @ Jw.T - np.eye(Jw.shape[0])))
+    for ZM1, M1, Jw in values:
+        k = Jw.shape[0]
+        if ZM1.shape != Jw.shape:
+            return CheckResult(name, eq, False, "numeric", float("inf"), samples,
+                               f"the force block's Z M1 is {ZM1.shape}, J_w is {Jw.shape}")
+        Z = np.linalg.solve(M1.T, ZM1.T).T  # (Z M1) M1^-1
+        worst = max(worst, _max_abs(Z @ Jw.T - np.eye(k)))
     holds = bool(worst <= RTOL)
-    detail = f"{source}; max |Z J_w^T - I| = {worst:.3g} over {samples} samples"
-    return CheckResult("Z J_w^T = I", "(23)", holds, "numeric", worst, samples, detail)
+    detail = ("Z M1 from the generated force function and blocks.force.z_m1, M1 and J_w "
+              f"from the derivation; max |Z J_w^T - I| = {worst:.3g} over {samples} samples")
+    return CheckResult(name, eq, holds, "numeric", worst, samples, detail)
 
 
-def check_Z_annihilates_tangent(
-    model=None, samples: int = DEFAULT_SAMPLES, seed: int = 0
-) -> CheckResult:
-    """Z M1 L = 0: Z is the inertia-weighted inverse, so Z M1 w_dd = 0 on the surface, (23), (33).
+def check_Z_annihilates_tangent(model=None, samples: int = DEFAULT_SAMPLES, seed: int = 0,
+                                numeric=None) -> CheckResult:
+    """Z M1 L = 0, (23), (33), for the Z M1 the force block computes.
 
-    Distinguishes the Z of (23) from any other left inverse of J_w^T (e.g. the
-    unweighted pseudo-inverse), which also satisfy Z J_w^T = I.
+    Tells the inertia-weighted Z of (23) from the other left inverses of J_w^T (e.g.
+    the unweighted (J_w J_w^T)^-1 J_w, whose Z M1 is (J_w J_w^T)^-1 J_w M1), which
+    also pass Z J_w^T = I.  It does NOT see a wrong M1 inside the Z: any
+    (J_w X J_w^T)^-1 J_w is annihilated by L, because J_w L = 0 (the identity
+    L^T J_w^T = 0, checked on its own); that is Z J_w^T = I's job.
     """
     M = _model(model)
-    values, source = _z_samples(M, [M.M1, M.L], samples, seed)
+    values, error = _force_block_z_m1(M, numeric, [M.L], samples, seed)
+    name, eq = "Z M1 L = 0 (the force block's Z M1)", "(23), (33)"
+    if error:
+        return CheckResult(name, eq, False, "numeric", float("inf"), samples, error)
     worst_abs, worst_rel = 0.0, 0.0
-    for Z, M1, L in values:
-        r = _max_abs(Z @ M1 @ L)
+    for ZM1, L in values:
+        if ZM1.shape[1] != L.shape[0]:
+            return CheckResult(name, eq, False, "numeric", float("inf"), samples,
+                               f"the force block's Z M1 is {ZM1.shape}, L is {L.shape}")
+        r = _max_abs(ZM1 @ L)
         worst_abs = max(worst_abs, r)
-        worst_rel = max(worst_rel, r / max(1.0, _max_abs(Z) * _max_abs(M1) * _max_abs(L)))
+        worst_rel = max(worst_rel, r / max(1.0, _max_abs(ZM1) * _max_abs(L)))
     holds = bool(worst_rel <= RTOL)
-    detail = (f"{source}; max |Z M1 L| = {worst_abs:.3g}, relative {worst_rel:.3g} "
-              f"over {samples} samples")
-    return CheckResult("Z M1 L = 0", "(23), (33)", holds, "numeric", worst_abs, samples, detail)
+    detail = ("Z M1 from the generated force function and blocks.force.z_m1, L from the "
+              f"derivation; max |Z M1 L| = {worst_abs:.3g}, relative {worst_rel:.3g} over "
+              f"{samples} samples (does not see a wrong M1 inside Z: J_w L = 0 already "
+              "annihilates any (J_w X J_w^T)^-1 J_w)")
+    return CheckResult(name, eq, holds, "numeric", worst_abs, samples, detail)
+
+
+def _bundle_arguments(args, a: dict[str, np.ndarray]) -> list[np.ndarray]:
+    return [a[name] for name, _ in args]
+
+
+def check_generated_matches_symbolic(model=None, samples: int = DEFAULT_SAMPLES // 4,
+                                     seed: int = 0, numeric=None) -> CheckResult:
+    """Every generated numeric function equals the symbolic matrices it stands for.
+
+    The functions the plant, the controllers and the reference run (the generated
+    module of ``numeric``, default: the one generated for ``model``'s inputs) are
+    called at random points and compared, output by output, with the matrices of
+    :func:`posforce.derivation.bundles.bundles` of ``model`` evaluated by
+    ``sympy.lambdify``.  This carries the identities proven on the symbolic model
+    over to the code that runs (a stale cache, a codegen slip, a tampered file).
+    """
+    from ..derivation.bundles import bundles
+
+    M = _model(model)
+    fn = _software(M, numeric).fn
+    spec = bundles(M)
+    points = sample_points(M, samples, seed)
+    worst_rel, worst_abs, where = 0.0, 0.0, ""
+    n_outputs = 0
+    for bname, (args, outputs) in spec.items():
+        syms = [s for _, ss in args for s in ss]
+        mats = [sp.Matrix(o[1]) for o in outputs]
+        f_sym = sp.lambdify(syms, mats, modules="numpy", cse=True)
+        f_gen = getattr(fn, bname)
+        n_outputs += len(outputs)
+        for point in points:
+            a = _arrays(M, point)
+            vec = _bundle_arguments(args, a)
+            flat = [float(x) for v in vec for x in v]
+            try:
+                got = f_gen(*vec)
+            except Exception as exc:  # noqa: BLE001 - a broken generated function fails
+                return CheckResult("generated functions = symbolic matrices", "(1)-(48)",
+                                   False, "numeric", float("inf"), samples,
+                                   f"{bname}: {type(exc).__name__}: {exc}")
+            want = f_sym(*flat)
+            for (oname, *_), g, w, m in zip(outputs, got, want, mats, strict=True):
+                w = np.asarray(w, dtype=float).reshape(m.shape)
+                g = np.asarray(g, dtype=float)
+                if g.size != w.size:
+                    return CheckResult(
+                        "generated functions = symbolic matrices", "(1)-(48)", False,
+                        "numeric", float("inf"), samples,
+                        f"{bname}.{oname}: shape {g.shape}, symbolic {m.shape}")
+                err = _max_abs(g.reshape(w.shape) - w)
+                rel = err / max(1.0, _max_abs(w))
+                if not np.isfinite(rel):
+                    rel = np.inf
+                if rel > worst_rel:
+                    worst_rel, worst_abs, where = rel, err, f"{bname}.{oname}"
+    holds = bool(worst_rel <= RTOL)
+    detail = (f"{n_outputs} outputs of {len(spec)} generated functions at {samples} random "
+              f"points: max |generated - symbolic| relative {worst_rel:.3g}"
+              + (f" (at {where}, absolute {worst_abs:.3g})" if where else "")
+              + f", tolerance {RTOL:g}")
+    return CheckResult("generated functions = symbolic matrices", "(1)-(48)", holds,
+                       "numeric", worst_abs, samples, detail)
 
 
 def check_regressor(model=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> CheckResult:
@@ -614,6 +742,7 @@ CHECKS: tuple[Callable[..., CheckResult], ...] = (
     check_Z_inverse,
     check_Z_annihilates_tangent,
     check_regressor,
+    check_generated_matches_symbolic,
 )
 
 

@@ -24,6 +24,8 @@ print that is wrong, the row says "differs" and carries the correction.
 
 from __future__ import annotations
 
+import ast
+import dataclasses
 import itertools
 import math
 from collections import Counter
@@ -44,9 +46,19 @@ _RTOL = 1e-8
 _SEED = 20240517
 
 
+#: the kinds of row: an entry of a printed matrix, a printed statement (a block
+#: formula, a relation, a claim), or a check the derivation adds (zero patterns,
+#: the Coriolis vector C q_dot, L_dot)
+ENTRY, STATEMENT, DERIVED = "printed entry", "printed statement", "derived check"
+
+
 @dataclass(frozen=True)
 class Row:
-    """One comparison: a printed entry or statement against the derivation."""
+    """One comparison: a printed entry or statement against the derivation.
+
+    ``kind`` is :data:`ENTRY`, :data:`STATEMENT` or :data:`DERIVED`;
+    ``by_construction`` says why the row cannot fail because of the model, if so.
+    """
 
     equation: str
     entry: str
@@ -54,10 +66,14 @@ class Row:
     derived: str
     verdict: str
     correction: str | None = None
+    kind: str = ENTRY
+    by_construction: str | None = None
 
     def as_dict(self) -> dict:
         """Exactly the keys equation, entry, printed, derived, verdict, correction."""
-        return asdict(self)
+        d = asdict(self)
+        return {k: d[k] for k in ("equation", "entry", "printed", "derived", "verdict",
+                                  "correction")}
 
 
 # ====================================================================== notation
@@ -379,7 +395,7 @@ def _matrix_rows(equation: str, printed: Mapping[str, sp.Expr], derived: sp.Matr
         corr = (f"printed zero where the derivation has a term: {', '.join(zeros_bad)}"
                 if zeros_bad else None)
         out.append(Row(equation, f"{letter} zeros", f"{n_zero + len(zeros_bad)} printed zeros",
-                       f"{n_zero} of them zero", verdict, corr))
+                       f"{n_zero} of them zero", verdict, corr, kind=DERIVED))
     return out
 
 
@@ -392,7 +408,8 @@ def _coriolis_vector_rows(model, printed_C: sp.Matrix, ev: _Evaluator) -> list[R
         p, dd = sp.expand(pv[k]), sp.expand(dv[k])
         if p == 0 and dd == 0:
             continue
-        rows.append(compare("41", f"(C dq)_{k + 1}", p, dd, ev))
+        rows.append(dataclasses.replace(compare("41", f"(C dq)_{k + 1}", p, dd, ev),
+                                        kind=DERIVED))
     return rows
 
 
@@ -427,16 +444,203 @@ def _R_rows(model, unicycle, printed: Mapping[str, sp.Expr], ev: _Evaluator) -> 
     det_d = sp.simplify(model.R.det())
     det_u = sp.simplify(unicycle.R.det())
     if ev.equivalent(det_p, det_d):
-        rows.append(Row("46", "det R", short(det_p), short(det_d), AGREES))
+        rows.append(Row("46", "det R", short(det_p), short(det_d), AGREES, kind=STATEMENT))
     else:
         corr = (f"det R = {short(det_d)} for G (45)'s basis {basis}"
                 + (f"; the printed {short(det_p)} is det R of the unicycle basis eta = (v, omega)"
                    if ev.equivalent(det_p, det_u) else ""))
-        rows.append(Row("46", "det R", short(det_p), short(det_d), DIFFERS, corr))
+        rows.append(Row("46", "det R", short(det_p), short(det_d), DIFFERS, corr,
+                        kind=STATEMENT))
     return rows
 
 
-# ====================================================================== numeric blocks
+# ====================================================================== printed statements
+class IllFormed(ValueError):
+    """A printed statement whose dimensions do not match."""
+
+
+def _parse(text: str) -> ast.expr:
+    return ast.parse(text, mode="eval").body
+
+
+def _shape(x) -> tuple:
+    return np.shape(x)
+
+
+def _eval(node: ast.expr, env: Mapping[str, object]):
+    """Value of a statement's expression (the notation of :data:`derivation.paper.STATEMENTS`)."""
+    if isinstance(node, ast.Constant) and isinstance(node.value, int | float):
+        return float(node.value)
+    if isinstance(node, ast.Name):
+        if node.id not in env:
+            raise KeyError(f"statement uses {node.id!r}, which the check has no value for")
+        return env[node.id]
+    if isinstance(node, ast.Attribute) and node.attr == "T":
+        return np.transpose(_eval(node.value, env))
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub):
+        return -_eval(node.operand, env)
+    if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "inv":
+        (arg,) = node.args
+        X = np.asarray(_eval(arg, env))
+        if X.ndim != 2 or X.shape[0] != X.shape[1]:
+            raise IllFormed(f"inv of a {X.shape[0]}x{X.shape[1]} matrix"
+                            if X.ndim == 2 else f"inv of shape {X.shape}")
+        return np.linalg.inv(X)
+    if isinstance(node, ast.BinOp):
+        a, b = _eval(node.left, env), _eval(node.right, env)
+        if isinstance(node.op, ast.MatMult):
+            try:
+                return np.matmul(a, b)
+            except ValueError:
+                raise IllFormed(f"{ast.unparse(node.left)} @ {ast.unparse(node.right)}: "
+                                f"shapes {_shape(a)} and {_shape(b)}") from None
+        if isinstance(node.op, ast.Mult):
+            if np.ndim(a) and np.ndim(b):
+                raise IllFormed(f"{ast.unparse(node)}: '*' needs a scalar factor")
+            return a * b
+        if isinstance(node.op, ast.Add | ast.Sub):
+            if np.ndim(a) and np.ndim(b) and _shape(a) != _shape(b):
+                raise IllFormed(f"{ast.unparse(node.left)} +- {ast.unparse(node.right)}: "
+                                f"shapes {_shape(a)} and {_shape(b)}")
+            return a + b if isinstance(node.op, ast.Add) else a - b
+    raise ValueError(f"not in the statements' notation: {ast.unparse(node)}")
+
+
+def _residual(lhs: ast.expr, rhs: ast.expr, env) -> tuple[float, float]:
+    """(max |lhs - rhs|, scale) at one point; IllFormed if the sides do not match."""
+    a, b = np.asarray(_eval(lhs, env), float), np.asarray(_eval(rhs, env), float)
+    if a.ndim and b.ndim and a.size != b.size:
+        raise IllFormed(f"left side {a.shape}, right side {b.shape}")
+    if a.ndim and b.ndim:
+        b = b.reshape(a.shape)
+    r = a - b
+    return float(np.max(np.abs(r))) if r.size else 0.0, 1.0 + float(
+        max(np.max(np.abs(a)) if a.size else 0.0, np.max(np.abs(b)) if b.size else 0.0))
+
+
+def statement_holds(lhs: ast.expr, rhs: ast.expr, envs) -> tuple[bool, float]:
+    """Whether lhs = rhs at every point (relative tolerance); (False, inf) if ill-formed."""
+    worst = 0.0
+    for env in envs:
+        err, scale = _residual(lhs, rhs, env)
+        worst = max(worst, err / scale)
+    return worst <= _RTOL, worst
+
+
+def _names(node: ast.expr) -> list[ast.Name]:
+    """The names of quantities in an expression (not of functions such as inv)."""
+    funcs = {id(c.func) for c in ast.walk(node) if isinstance(c, ast.Call)}
+    return [n for n in ast.walk(node) if isinstance(n, ast.Name) and id(n) not in funcs]
+
+
+def _top_terms(node: ast.expr) -> list[tuple[int, ast.expr]]:
+    """The top-level additive terms with their signs."""
+    if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Add | ast.Sub):
+        right = _top_terms(node.right)
+        if isinstance(node.op, ast.Sub):
+            right = [(-s, t) for s, t in right]
+        return _top_terms(node.left) + right
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub):
+        return [(-s, t) for s, t in _top_terms(node.operand)]
+    return [(1, node)]
+
+
+def _join(terms: list[tuple[int, ast.expr]]) -> ast.expr:
+    if not terms:
+        return ast.Constant(0.0)
+    s0, t0 = terms[0]
+    out = t0 if s0 > 0 else ast.UnaryOp(ast.USub(), t0)
+    for s, t in terms[1:]:
+        out = ast.BinOp(out, ast.Add() if s > 0 else ast.Sub(), t)
+    return out
+
+
+def _copy(node: ast.expr) -> ast.expr:
+    return _parse(ast.unparse(node))
+
+
+def _edits(side: ast.expr, vocabulary: Iterable[str], pool: list[tuple[str, ast.expr]]):
+    """Single edits of one side of a statement, as (description, new side).
+
+    In order: a transpose added or removed at one name; two names exchanged; the sign
+    of one term flipped; one term deleted; a factor inserted after one name; a term
+    of the source statement added.
+    """
+    n_names = len(_names(side))
+    for k in range(n_names):
+        new = _copy(side)
+        target = _names(new)[k]
+        parent = next((p for p in ast.walk(new) for f, v in ast.iter_fields(p)
+                       if v is target or (isinstance(v, list) and any(x is target for x in v))),
+                      None)
+        if isinstance(parent, ast.Attribute) and parent.attr == "T":
+            continue  # removing a printed transpose: below
+        wrapped = ast.Attribute(ast.Name(target.id), "T")
+        new = _replace_name(new, k, wrapped)
+        yield f"missing transpose: {target.id} -> {target.id}^T (read {ast.unparse(new)})", new
+    for i in range(n_names):
+        for j in range(i + 1, n_names):
+            new = _copy(side)
+            a, b = _names(new)[i], _names(new)[j]
+            if a.id != b.id:
+                ai, bi = a.id, b.id
+                a.id, b.id = bi, ai
+                yield f"{ai} and {bi} swapped (read {ast.unparse(new)})", new
+    terms = _top_terms(side)
+    for k, (_, t) in enumerate(terms):
+        flipped = [(-x, y) if m == k else (x, y) for m, (x, y) in enumerate(terms)]
+        yield f"sign flip of the term {ast.unparse(t)}", _join(flipped)
+    if len(terms) > 1:
+        for k, (s, t) in enumerate(terms):
+            yield (f"extra term {'+' if s > 0 else '-'}{ast.unparse(t)} (delete it)",
+                   _join([x for m, x in enumerate(terms) if m != k]))
+    for k in range(n_names):
+        for name in vocabulary:
+            new = _copy(side)
+            target = _names(new)[k]
+            factor = ast.BinOp(ast.Name(target.id), ast.MatMult(), ast.Name(name))
+            yield (f"missing factor {name} after {target.id} (read "
+                   f"{ast.unparse(_replace_name(_copy(side), k, factor))})",
+                   _replace_name(new, k, factor))
+    for label, term in pool:
+        for sign in (1, -1):
+            yield (f"missing term {'+' if sign > 0 else '-'}{ast.unparse(term)} ({label})",
+                   _join(terms + [(sign, term)]))
+
+
+def _replace_name(tree: ast.expr, k: int, new: ast.expr) -> ast.expr:
+    """The tree with its k-th name replaced by ``new``."""
+    target = _names(tree)[k]
+
+    class _R(ast.NodeTransformer):
+        def visit_Name(self, node):
+            return new if node is target else node
+
+    if tree is target:
+        return new
+    return _R().visit(tree)
+
+
+def search_statement(lhs: ast.expr, rhs: ast.expr, envs, vocabulary: Iterable[str],
+                     pool: list[tuple[str, ast.expr]], most: int = 2) -> str | None:
+    """The single edits (of either side, at most ``most``) that make the statement hold,
+    joined by "; or ", or None if none does.  Each is checked at every point."""
+    vocabulary = list(vocabulary)
+    found: list[str] = []
+    for which, side, other in (("right", rhs, lhs), ("left", lhs, rhs)):
+        for text, new in _edits(side, vocabulary, pool if which == "right" else []):
+            try:
+                ok, _ = (statement_holds(other, new, envs) if which == "right"
+                         else statement_holds(new, other, envs))
+            except (IllFormed, np.linalg.LinAlgError):
+                continue
+            if ok and text not in found:
+                found.append(text)
+                if len(found) == most:
+                    return "; or ".join(found)
+    return "; or ".join(found) or None
+
+
 def _numeric(matrix: sp.Matrix, pt: dict) -> np.ndarray:
     return np.array(matrix.xreplace(pt).evalf(), dtype=float)
 
@@ -445,122 +649,68 @@ def _blocks(X: np.ndarray, n: int):
     return X[:n, :n], X[:n, n:], X[n:, :n], X[n:, n:]
 
 
-def _close(u: np.ndarray, v: np.ndarray, rtol: float = _RTOL) -> tuple[bool, float]:
-    err = float(np.max(np.abs(u - v))) if u.size else 0.0
-    scale = 1.0 + max(float(np.max(np.abs(u))), float(np.max(np.abs(v)))) if u.size else 1.0
-    return err <= rtol * scale, err
+def _block_names(prefix: str, X: np.ndarray, n: int) -> dict[str, np.ndarray]:
+    return dict(zip((f"{prefix}_11", f"{prefix}_12", f"{prefix}_21", f"{prefix}_22"),
+                    _blocks(X, n), strict=True))
 
 
-def _block_rows(equation: str, names: list[str], printed_text: list[str],
-                derived_text: list[str], pairs: list[list[tuple[np.ndarray, np.ndarray]]],
-                corrections: Mapping[int, tuple[str, list[tuple[np.ndarray, np.ndarray]]]]
-                ) -> list[Row]:
-    rows = []
-    for k, name in enumerate(names):
-        agree, errs = True, []
-        for p, dd in pairs[k]:
-            a_k, err = _close(p, dd)
-            agree &= a_k
-            errs.append(err)
-        if agree:
-            rows.append(Row(equation, name, printed_text[k], derived_text[k], AGREES))
-            continue
-        corr = f"no simple correction found (max |printed - derived| = {max(errs):.3g})"
-        if k in corrections:
-            text, cand = corrections[k]
-            if all(_close(c, dd)[0] for c, dd in cand):
-                corr = text
-        rows.append(Row(equation, name, printed_text[k], derived_text[k], DIFFERS, corr))
-    return rows
+def _platform_vocabulary(model, pt: dict, qdot: sp.Matrix, Gdot, Rdot) -> dict:
+    n = model.n
+    Cq = model.C.xreplace(dict(zip(model.dq, qdot, strict=True)))
+    Q, C = _numeric(model.Q, pt), _numeric(Cq, pt)
+    env = dict(zip(("Qv", "Qva", "Qav", "Qa"), _blocks(Q, n), strict=True))
+    env.update(zip(("Cv", "Cva", "Cav", "Ca"), _blocks(C, n), strict=True))
+    env.update(G=_numeric(model.G, pt), Gdot=_numeric(Gdot, pt), B=np.array(model.B, float),
+               Da=_numeric(model.D, pt)[n:, 0])
+    if Rdot is not None:
+        env.update(R=_numeric(model.R, pt), Rdot=_numeric(Rdot, pt))
+    return env
 
 
-def _eq10_rows(model, ev: _Evaluator) -> list[Row]:
-    """(10): blocks of the model in auxiliary velocities, T = blockdiag(G, I)."""
+def _eq10_vocabulary(model, ev: _Evaluator) -> list[dict]:
+    """(10): the model in (eta, q_r_dot): T = blockdiag(G, I), derived by T^T Q T etc."""
     n, p = model.n, model.p
     eta = sp.Matrix(sp.symbols("eta1 eta2", real=True))
     qdot = (model.G * eta).col_join(model.dq[n:, :])
     Gdot = time_derivative(model.G, model.q_m, model.G * eta)
-    Cq = model.C.xreplace(dict(zip(model.dq, qdot, strict=True)))
-    names = ["M block 11", "M block 12", "M block 21", "M block 22",
-             "C block 11", "C block 12", "C block 21", "C block 22", "B"]
-    ptxt = ["G^T Qv G", "G^T Qva", "Qav G", "Qa", "G^T (Cv G + Qv Gdot)", "G^T Cva",
-            "Cav Gdot + Qav G", "Ca", "[[G^T B, 0], [0, I]]"]
-    dtxt = ["T^T Q T (block 11), T = blockdiag(G, I)", "T^T Q T (block 12)",
-            "T^T Q T (block 21)", "T^T Q T (block 22)",
-            "T^T (C T + Q Tdot) (block 11)", "T^T (C T + Q Tdot) (block 12)",
-            "T^T (C T + Q Tdot) (block 21) = Cav G + Qav Gdot",
-            "T^T (C T + Q Tdot) (block 22)", "T^T [[B, 0], [0, I]]"]
-    pairs = [[] for _ in names]
-    cand21 = []
+    envs = []
     for pt in ev.points:
-        Q, C, G, Gd = (_numeric(X, pt) for X in (model.Q, Cq, model.G, Gdot))
-        B = np.array(model.B, dtype=float)
-        T = np.zeros((n + p, G.shape[1] + p))
-        T[:n, :G.shape[1]] = G
-        T[n:, G.shape[1]:] = np.eye(p)
-        Td = np.zeros_like(T)
-        Td[:n, :G.shape[1]] = Gd
-        M10 = T.T @ Q @ T
-        C10 = T.T @ (C @ T + Q @ Td)
-        B10 = T.T @ np.array(model.Bfull, dtype=float)
+        env = _platform_vocabulary(model, pt, qdot, Gdot, None)
+        G, Gd = env["G"], env["Gdot"]
         m = G.shape[1]
-        Qv, Qva, Qav, Qa = _blocks(Q, n)
-        Cv, Cva, Cav, Ca = _blocks(C, n)
-        Mb, Cb = _blocks(M10, m), _blocks(C10, m)
-        printed_blocks = [G.T @ Qv @ G, G.T @ Qva, Qav @ G, Qa,
-                          G.T @ (Cv @ G + Qv @ Gd), G.T @ Cva, Cav @ Gd + Qav @ G, Ca]
-        derived_blocks = list(Mb) + list(Cb)
-        for k in range(8):
-            pairs[k].append((printed_blocks[k], derived_blocks[k]))
-        Bp = np.block([[G.T @ B, np.zeros((m, p))], [np.zeros((p, B.shape[1])), np.eye(p)]])
-        pairs[8].append((Bp, B10))
-        cand21.append((Cav @ G + Qav @ Gd, Cb[2]))
-    corr = {6: ("G and Gdot swapped: the block is Cav G + Qav Gdot (from q_m_dd = G eta_dot "
-                "+ Gdot eta)", cand21)}
-    return _block_rows("10", names, ptxt, dtxt, pairs, corr)
+        T = np.zeros((n + p, m + p))
+        T[:n, :m], T[n:, m:] = G, np.eye(p)
+        Td = np.zeros_like(T)
+        Td[:n, :m] = Gd
+        Cq = _numeric(model.C.xreplace(dict(zip(model.dq, qdot, strict=True))), pt)
+        Q = _numeric(model.Q, pt)
+        env.update(_block_names("M", T.T @ Q @ T, m))
+        env.update(_block_names("C", T.T @ (Cq @ T + Q @ Td), m))
+        env["B_11"] = (T.T @ np.array(model.Bfull, float))[:m, :model.B.shape[1]]
+        envs.append(env)
+    return envs
 
 
-def _eq14_rows(model, ev: _Evaluator) -> list[Row]:
-    """(14): the printed block formulas, from the derived blocks, vs M.M1, M.C1, M.D1, M.B1."""
-    n, p, m = model.n, model.p, model.m
+def _eq14_vocabulary(model, ev: _Evaluator) -> list[dict]:
+    """(14): the model's own M1, C1, D1, B1 (q_dot = T w_dot), blocks by (xi_1, q_r)."""
+    m = model.m
     qdot = model.T * model.dw
-    Cq = model.C.xreplace(dict(zip(model.dq, qdot, strict=True)))
     Gdot = time_derivative(model.G, model.q, qdot)
     Rdot = time_derivative(model.R, model.q, qdot)
-    names = ["M1 block 11", "M1 block 12", "M1 block 21", "M1 block 22",
-             "C1 block 11", "C1 block 12", "C1 block 21", "C1 block 22", "D1", "B1"]
-    ptxt = ["R^T G^T Qv G R", "R^T G^T Qva", "Qav G R", "Qa",
-            "R^T G^T [Cv G R + Qv (Gdot R + G Rdot)]", "R^T G^T Cva",
-            "Cav G R + Qav (G Rdot + Gdot R)", "Ca", "(0, D_a)", "[[R^T G^T B, 0], [0, I]]"]
-    dtxt = ["M1 = T^T Q T (block 11), T = blockdiag(G R, I)", "M1 (block 12)", "M1 (block 21)",
-            "M1 (block 22)", "C1 = T^T (C T + Q Tdot) (block 11)", "C1 (block 12)",
-            "C1 (block 21)", "C1 (block 22)", "D1 = T^T D", "B1 = T^T [[B, 0], [0, I]]"]
-    pairs = [[] for _ in names]
+    envs = []
     for pt in ev.points:
-        Q, C, G, Gd, R, Rd = (_numeric(X, pt) for X in (model.Q, Cq, model.G, Gdot,
-                                                         model.R, Rdot))
-        D = _numeric(model.D, pt)
-        B = np.array(model.B, dtype=float)
-        M1, C1 = _numeric(model.M1, pt), _numeric(model.C1, pt)
-        D1, B1 = _numeric(model.D1, pt), _numeric(model.B1, pt)
-        Qv, Qva, Qav, Qa = _blocks(Q, n)
-        Cv, Cva, Cav, Ca = _blocks(C, n)
-        GR = G @ R
-        printed_blocks = [GR.T @ Qv @ GR, GR.T @ Qva, Qav @ GR, Qa,
-                          GR.T @ (Cv @ GR + Qv @ (Gd @ R + G @ Rd)), GR.T @ Cva,
-                          Cav @ GR + Qav @ (G @ Rd + Gd @ R), Ca]
-        derived_blocks = list(_blocks(M1, m)) + list(_blocks(C1, m))
-        for k in range(8):
-            pairs[k].append((printed_blocks[k], derived_blocks[k]))
-        pairs[8].append((np.concatenate([np.zeros((m, 1)), D[n:]]), D1))
-        B1p = np.block([[GR.T @ B, np.zeros((m, p))], [np.zeros((p, B.shape[1])), np.eye(p)]])
-        pairs[9].append((B1p, B1))
-    return _block_rows("14", names, ptxt, dtxt, pairs, {})
+        env = _platform_vocabulary(model, pt, qdot, Gdot, Rdot)
+        env.update(_block_names("M1", _numeric(model.M1, pt), m))
+        env.update(_block_names("C1", _numeric(model.C1, pt), m))
+        D1 = _numeric(model.D1, pt)[:, 0]
+        env.update(D1_1=D1[:m], D1_2=D1[m:])
+        env["B1_11"] = _numeric(model.B1, pt)[:m, :model.B.shape[1]]
+        envs.append(env)
+    return envs
 
 
-# ====================================================================== constrained dynamics
 def _constraint_points(model, ev: _Evaluator, n_points: int = _N_POINTS, seed: int = _SEED + 1):
-    """Random states ON the constraint l1 + l2 sin q2 = 0 (dq2 = 0), with l1 < l2."""
+    """Random configurations ON the constraint l1 + l2 sin q2 = 0, with l1 < l2."""
     rng = np.random.default_rng(seed)
     pts = []
     for base in ev.points[:n_points]:
@@ -570,138 +720,143 @@ def _constraint_points(model, ev: _Evaluator, n_points: int = _N_POINTS, seed: i
         pt[robot.l1], pt[robot.l2] = sp.Float(l1v), sp.Float(l2v)
         pt[robot.q2] = sp.Float(math.asin(-l1v / l2v))
         pt.update({k: v.xreplace(pt) for k, v in robot.LUMPED.items()})
-        dw = sp.symbols("dxi1 dxi2 dq1 dq2", real=True)
-        pt[dw[3]] = sp.Float(0.0)
         pts.append(pt)
     return pts
 
 
-def _constrained_solve(M1, C1w, D1, Jw, Jd_w, B1u):
-    """[M1 -J^T; J 0] [wdd; lambda] = [B1 u - C1 w_d - D1; -Jdot w_d]."""
+def _kkt(M1, Jw, f, Jd_w):
+    """(w_dd, lambda) of M1 w_dd = f + J_w^T lambda, J_w w_dd = -Jdot_w w_dot."""
     k = Jw.shape[0]
     K = np.block([[M1, -Jw.T], [Jw, np.zeros((k, k))]])
-    rhs = np.concatenate([B1u - C1w - D1, -Jd_w])
-    sol = np.linalg.solve(K, rhs)
+    sol = np.linalg.solve(K, np.concatenate([f, -Jd_w]))
     return sol[: M1.shape[0]], sol[M1.shape[0]:]
 
 
-def _constrained_rows(model, ev: _Evaluator) -> list[Row]:
-    """(18), (19), (21), (22)-(23), (33)-(34)."""
-    rows: list[Row] = []
-    L, Jw = model.L, model.Jw
-    # (18)
-    LJ = (L.T * Jw.T).applyfunc(sp.simplify)
-    zero = LJ.is_zero_matrix
-    rows.append(Row("18", "L^T J_w^T", "0", "0 (3x1)" if zero else short(LJ.T),
-                    AGREES if zero else DIFFERS, None if zero else "L^T J_w^T does not vanish"))
-    Ldot_zero = model.Ldot.is_zero_matrix
-    # (19)
-    rows.append(Row(
-        "19", "velocity term", "C1 zeta_d (C1 is 4x4, zeta_d has 3 entries)",
-        "(M1 Ldot + C1 L) zeta_d" + (" = C1 L zeta_d (Ldot = 0)" if Ldot_zero else ""),
-        DIFFERS,
-        "ill-formed as printed: read C1 w_d = C1 L zeta_d, and add M1 Ldot zeta_d from "
-        "w_dd = L zeta_dd + Ldot zeta_d" + (" (which vanishes here: Ldot = 0)" if Ldot_zero
-                                            else " (nonzero here)")))
-    # (21) C_L: printed L^T C1 read as L^T C1 L, vs derived L^T (M1 Ldot + C1 L)
-    CL_print = L.T * model.C1 * L
-    pts = _constraint_points(model, ev) + ev.points
-    ok = all(_close(_numeric(CL_print, pt), _numeric(model.CL, pt))[0] for pt in pts)
-    rows.append(Row(
-        "21", "C_L", "L^T C1 (3x4; read as L^T C1 L)", "L^T (M1 Ldot + C1 L)",
-        AGREES if ok else DIFFERS,
-        ("agrees only because Ldot = 0 for this constraint (L constant); in general "
-         "C_L = L^T (M1 Ldot + C1 L)") if ok and Ldot_zero else
-        (None if ok else "C_L = L^T (M1 Ldot + C1 L): the printed formula omits L^T M1 Ldot")))
-    rows.append(Row("21", "Ldot", "(omitted)", short(model.Ldot.T) if not Ldot_zero else "0",
-                    AGREES if Ldot_zero else DIFFERS,
-                    None if Ldot_zero else "the term L^T M1 Ldot is missing from C_L"))
-    # (22) Jdot_w w_d on the constraint
-    cpts = _constraint_points(model, ev)
-    jd = [float(model.Jw_dot_dw.xreplace(pt)[0]) for pt in cpts]
-    ok = max(abs(v) for v in jd) < 1e-9
-    rows.append(Row("22", "Jdot_w w_d on the constraint", "0 (J_xi_dot = 0)",
-                    short(model.Jw_dot_dw[0]) + " = 0 (dq2 = 0 there)" if ok else
-                    short(model.Jw_dot_dw[0]), AGREES if ok else DIFFERS,
-                    None if ok else "Jdot_w w_d does not vanish on the constraint"))
-
-    # numeric states on the constraint
+def _constrained_vocabulary(model, ev: _Evaluator) -> list[dict]:
+    """States on the constraint, tangent velocity w_dot = L zeta_dot, under the force law
+    (26) closed exactly: the values of the vocabulary of (18)-(34)."""
     rng = np.random.default_rng(_SEED + 2)
-    z_err, lam23_err, lam33_ok, lam33_gap, e34_ok, e34_gap, zm_wdd = [], [], [], [], [], [], []
-    for pt in cpts:
-        M1, C1, D1, B1 = (_numeric(X, pt) for X in (model.M1, model.C1, model.D1, model.B1))
-        J = _numeric(Jw, pt)
-        wd = np.array([float(pt[s]) for s in model.dw])
-        Jd_w = np.array([float(model.Jw_dot_dw.xreplace(pt)[0])])
-        Minv = np.linalg.inv(M1)
-        Z = np.linalg.inv(J @ Minv @ J.T) @ J @ Minv
-        z_err.append(float(np.max(np.abs(Z @ J.T - np.eye(1)))))
-        # (23) with a random input u
-        u = rng.uniform(-5, 5, 4)
-        wdd, lam = _constrained_solve(M1, C1 @ wd, D1.ravel(), J, Jd_w, B1 @ u)
-        lam23 = Z @ (C1 @ wd + D1.ravel() - B1 @ u)
-        lam23_err.append(float(np.max(np.abs(lam - lam23))))
-        # (24), (33): B1 u = B1 u_p - J^T u_f
-        u_p = rng.uniform(-5, 5, 4)
+    envs = []
+    for pt0 in _constraint_points(model, ev):
+        pt = dict(pt0)
+        L0 = _numeric(model.L, pt)
+        dzeta = rng.uniform(-2, 2, L0.shape[1])
+        dw = L0 @ dzeta
+        pt.update({s: sp.Float(v) for s, v in zip(model.dw, dw, strict=True)})
+        M1, C1 = _numeric(model.M1, pt), _numeric(model.C1, pt)
+        D1, B1 = _numeric(model.D1, pt)[:, 0], _numeric(model.B1, pt)
+        Jw, L = _numeric(model.Jw, pt), _numeric(model.L, pt)
+        Jd_w = _numeric(model.Jw_dot_dw, pt).ravel()
+        k, nw = Jw.shape
+        # Z of (23), from the constrained solve alone: lambda = Z e_i for M1 w_dd = -e_i + J^T l
+        Z = np.column_stack([_kkt(M1, Jw, -np.eye(nw)[i], np.zeros(k))[1] for i in range(nw)])
+        u_p = rng.uniform(-5, 5, nw)
         u_p[model.constrained_idx] = 0.0  # "for constrained coordinates u_p = 0"
-        u_f = rng.uniform(-5, 5, 1)
-        wdd, lam = _constrained_solve(M1, C1 @ wd, D1.ravel(), J, Jd_w, B1 @ u_p - J.T @ u_f)
-        lam0 = Z @ (C1 @ wd + D1.ravel() - B1 @ u_p)
-        zm_wdd.append(float(np.max(np.abs(Z @ M1 @ wdd))))
-        lam33_ok.append(_close(lam, lam0 + u_f)[0])
-        lam33_gap.append(float(np.max(np.abs(lam - (-Z @ M1 @ wdd + u_f)))))
-        # (26), (34): u_f = Z M1 (wdd_d - K1 e_w_d - K0 e_w) + lambda_d - Kf e_lambda
-        K0, K1, Kf, lam_d = rng.uniform(1, 10), rng.uniform(1, 10), rng.uniform(1, 10), 10.0
-        e_w, e_wd, wdd_d = rng.uniform(-1, 1, 4), rng.uniform(-1, 1, 4), rng.uniform(-1, 1, 4)
-        X = Z @ M1 @ (wdd_d - K1 * e_wd - K0 * e_w) + lam_d
-        # lambda = lambda0 + u_f and u_f = X - Kf (lambda - lambda_d): solve for lambda
-        lam = (lam0 + X + Kf * lam_d) / (1 + Kf)
-        u_f = X - Kf * (lam - lam_d)
-        wdd, lam_chk = _constrained_solve(M1, C1 @ wd, D1.ravel(), J, Jd_w,
-                                          B1 @ u_p - J.T @ u_f)
-        e_lam = lam_chk - lam_d
-        e_wdd = wdd - wdd_d
-        lhs = (1 + Kf) * e_lam
-        rhs_print = -Z @ M1 @ (e_wdd + K1 * e_wd + K0 * e_w)
-        rhs_derived = lam0 + rhs_print
-        e34_ok.append(_close(lhs, rhs_derived, 1e-7)[0])
-        e34_gap.append(float(np.max(np.abs(lhs - rhs_print))))
-    ok = max(z_err) < 1e-9
-    rows.append(Row(
-        "23", "Z", "(J M1^-1 J)^-1 J M1^-1", "(J_w M1^-1 J_w^T)^-1 J_w M1^-1", DIFFERS,
-        "missing transpose: (J M1^-1 J^T)^-1 (J M1^-1 J is 1x4 . 4x4 . 1x4); with it "
-        + (f"Z J_w^T = I (max error {max(z_err):.1e})" if ok
-           else f"Z J_w^T != I (max error {max(z_err):.3g})")))
-    ok = max(lam23_err) < 1e-7
-    rows.append(Row("23", "lambda_h", "Z (C1 w_d + D1 - B1 u)",
-                    "multiplier of the constrained solve of (13) with J_w w_dd = -Jdot_w w_d",
-                    AGREES if ok else DIFFERS,
-                    None if ok else f"max |lambda - Z(...)| = {max(lam23_err):.3g}"))
-    ok = all(lam33_ok)
-    rows.append(Row(
-        "33", "lambda_h", "-Z M1 w_dd + u_f",
-        "Z (C1 w_d + D1 - B1 u_p) + u_f = lambda_0 + u_f  (Z M1 w_dd = 0 on the constraint, "
-        f"max {max(zm_wdd):.1e})",
-        DIFFERS if max(lam33_gap) > 1e-7 else AGREES,
-        (f"missing lambda_0 = Z (C1 w_d + D1 - B1 u_p) (from (23) with B1 u = B1 u_p - J^T u_f); "
-         f"the printed -Z M1 w_dd vanishes on the constraint (max gap {max(lam33_gap):.3g})")
-        if ok and max(lam33_gap) > 1e-7 else
-        (None if max(lam33_gap) <= 1e-7 else "no simple correction found")))
-    ok = all(e34_ok)
-    rows.append(Row(
-        "34", "force error", "(I + Kf) e_lambda = -Z M1 (e_w_dd + K1 e_w_d + K0 e_w)",
-        "(I + Kf) e_lambda = lambda_0 - Z M1 (e_w_dd + K1 e_w_d + K0 e_w)",
-        DIFFERS if max(e34_gap) > 1e-7 else AGREES,
-        (f"missing lambda_0 = Z (C1 w_d + D1 - B1 u_p) on the right side (max gap "
-         f"{max(e34_gap):.3g} at random states on the constraint)")
-        if ok and max(e34_gap) > 1e-7 else
-        (None if max(e34_gap) <= 1e-7 else "no simple correction found")))
+        B1inv_JwT = np.linalg.solve(B1, Jw.T)
+        K0, K1, Kf = (float(x) for x in rng.uniform(1, 10, 3))
+        lam_d = np.full(k, 10.0)
+        e_w, de_w, ddw_des = (rng.uniform(-1, 1, nw) for _ in range(3))
+
+        def lam_of(u_f, u_p=u_p, B1inv_JwT=B1inv_JwT, M1=M1, Jw=Jw, C1=C1, D1=D1, dw=dw,
+                   B1=B1, Jd_w=Jd_w):
+            u = u_p - B1inv_JwT @ u_f
+            return _kkt(M1, Jw, B1 @ u - C1 @ dw - D1, Jd_w)
+
+        # (26) with the force it produces: u_f = X - Kf (lambda(u_f) - lambda_d), affine
+        X = Z @ M1 @ (ddw_des - K1 * de_w - K0 * e_w) + lam_d
+        lam0 = lam_of(np.zeros(k))[1]
+        S = np.column_stack([lam_of(np.eye(k)[i])[1] - lam0 for i in range(k)])
+        u_f = np.linalg.solve(np.eye(k) + Kf * S, X - Kf * (lam0 - lam_d))
+        u = u_p - B1inv_JwT @ u_f
+        ddw, lam = lam_of(u_f)
+        free = model.free_idx
+        envs.append({
+            "M1": M1, "C1": C1, "D1": D1, "B1": B1, "Jw": Jw, "L": L, "Z": Z,
+            "C_L": _numeric(model.CL, pt), "Jdot_dw": Jd_w,
+            "dzeta": dzeta, "ddzeta": ddw[free], "dw": dw, "ddw": ddw,
+            "u": u, "u_p": u_p, "u_f": u_f, "lambda_h": lam, "lambda_d": lam_d,
+            "e_lambda": lam - lam_d, "e_w": e_w, "de_w": de_w, "dde_w": ddw - ddw_des,
+            "ddw_des": ddw_des, "Kf": Kf, "K0": K0, "K1": K1,
+        })
+    return envs
+
+
+#: what the left side of each statement is, as the check derives it
+_DERIVED_SIDE = {
+    "10": "block of T^T Q T, T^T (C T + Q Tdot), T^T [[B, 0], [0, I]] with T = blockdiag(G, I)",
+    "14": "block of the derived M1, C1, D1, B1 (T = blockdiag(G R, I))",
+    "18": "L, J_w of the derivation",
+    "19": "the constrained solve of (13): M1 w_dd + C1 w_dot + D1 = B1 u + J_w^T lambda_h",
+    "21": "C_L = L^T (M1 Ldot + C1 L) of the derivation",
+    "22": "Jdot_w w_dot of the derivation, at tangent velocities w_dot = L zeta_dot",
+    "23": "Z and lambda_h from the constrained solve (KKT system) of (13)",
+    "33": "lambda_h from the constrained solve, u = u_p - B1^-1 J_w^T u_f, (26) closed exactly",
+    "34": "e_lambda from the constrained solve, (26) closed exactly",
+}
+
+#: rows whose comparison cannot fail because of the model, and why
+BY_CONSTRUCTION = {
+    "10": "checks the print's block algebra only: agrees for any Q, C, G (a "
+          "block-multiplication identity); fails only if the printed formula is wrong",
+    "14": "checks the print's block algebra only: the derived M1, C1, D1, B1 are T^T Q T, "
+          "T^T (C T + Q Tdot), T^T D, T^T B by construction",
+    "18": "cannot fail: the derivation builds L as a basis of the kernel of J_w "
+          "(the identity L^T J_w^T = 0 proves it)",
+}
+
+
+def statement_rows(model, statements: Mapping | None = None,
+                   ev: _Evaluator | None = None) -> list[Row]:
+    """Every printed statement, compared numerically with the derivation.
+
+    ``statements``: keyed like :data:`derivation.paper.STATEMENTS` (default: that
+    transcription); keys given replace the transcription's.  Each verdict is the
+    comparison of the two sides at random states (:func:`statement_holds`); a
+    statement that does not hold gets the single-edit corrections that do
+    (:func:`search_statement`).
+    """
+    ev = ev or _Evaluator()
+    statements = {**paper.STATEMENTS, **(statements or {})}
+    envs = {"10": _eq10_vocabulary(model, ev), "14": _eq14_vocabulary(model, ev)}
+    cons = _constrained_vocabulary(model, ev)
+    rows = []
+    for (eq, entry), (lhs_text, rhs_text) in statements.items():
+        points = envs.get(eq, cons)
+        vocabulary = sorted(k for k, v in points[0].items() if np.ndim(v) == 2)
+        lhs, rhs = _parse(lhs_text), _parse(rhs_text)
+        pool = []
+        source = paper.SOURCES.get((eq, entry))
+        if source:
+            src = _parse(statements[source][1].replace("@ u)", "@ u_p)"))
+            pool.append((f"lambda_0: the right side of ({source[0]}) with u_p for u", src))
+        printed = f"{lhs_text} = {rhs_text}"
+        try:
+            ok, worst = statement_holds(lhs, rhs, points)
+            why = f"max relative residual {worst:.2g}"
+        except IllFormed as exc:
+            ok, why = False, f"ill-formed as printed: {exc}"
+        if ok:
+            rows.append(Row(eq, entry, printed, _DERIVED_SIDE.get(eq, ""), AGREES, None,
+                            kind=STATEMENT, by_construction=BY_CONSTRUCTION.get(eq)))
+            continue
+        found = search_statement(lhs, rhs, points, vocabulary, pool)
+        corr = why + ("; " + found if found else "; no single-edit correction found")
+        rows.append(Row(eq, entry, printed, _DERIVED_SIDE.get(eq, ""), DIFFERS, corr,
+                        kind=STATEMENT, by_construction=BY_CONSTRUCTION.get(eq)))
     return rows
+
+
+def _extra_rows(model, ev: _Evaluator) -> list[Row]:
+    """Derived checks the print does not state: L_dot, which (21)'s C_L leaves out."""
+    Ldot_zero = model.Ldot.is_zero_matrix
+    return [Row("21", "Ldot", "(omitted by (21))", short(model.Ldot.T) if not Ldot_zero else "0",
+                AGREES if Ldot_zero else DIFFERS,
+                None if Ldot_zero else "the term L^T M1 Ldot is missing from C_L", kind=DERIVED)]
 
 
 # ====================================================================== driver
 def run_paper_check(model=None, printed: Mapping[str, Mapping[str, sp.Expr]] | None = None,
-                    unicycle=None) -> list[Row]:
+                    unicycle=None, statements: Mapping | None = None) -> list[Row]:
     """Compare every printed entry and statement with the derivation.
 
     Parameters
@@ -711,6 +866,8 @@ def run_paper_check(model=None, printed: Mapping[str, Mapping[str, sp.Expr]] | N
     printed : the printed entries, keyed like :data:`derivation.paper.PRINTED`
         (default: that transcription); missing equations fall back to it.
     unicycle : the model in the basis eta = (v, omega), for (46) (default: derived).
+    statements : the printed statements, keyed like :data:`derivation.paper.STATEMENTS`
+        (default: that transcription); missing keys fall back to it.
     """
     from ..derivation.model import symbolic_model
 
@@ -727,9 +884,8 @@ def run_paper_check(model=None, printed: Mapping[str, Mapping[str, sp.Expr]] | N
             rows += _coriolis_vector_rows(model, pc, ev)
     rows += _R_rows(model, unicycle, table["46"], ev)
     rows += _matrix_rows("48", table["48"], derived["48"], ev)
-    rows += _eq10_rows(model, ev)
-    rows += _eq14_rows(model, ev)
-    rows += _constrained_rows(model, ev)
+    rows += statement_rows(model, statements, ev)
+    rows += _extra_rows(model, ev)
     return rows
 
 
@@ -759,14 +915,15 @@ _KINDS = (
     ("swapped angle", "swapped angle in a trig factor"),
     ("sign flip of the whole", "sign flip of the whole entry"),
     ("sign flip of the term", "sign flip of one term"),
-    ("missing factor", "missing factor in a term"),
+    ("missing factor", "missing factor"),
     ("missing term", "missing term(s)"),
     ("extra term", "extra term(s)"),
     ("transpose", "missing transpose"),
-    ("swapped", "G and Gdot swapped"),
+    ("swapped (read", "two symbols swapped"),
     ("lambda_0", "missing lambda_0 in the force relation"),
     ("ill-formed", "ill-formed (dimension) as printed"),
     ("no simple correction", "no simple correction found"),
+    ("no single-edit correction", "no simple correction found"),
 )
 
 
@@ -777,14 +934,24 @@ def correction_kinds(text: str | None) -> list[str]:
     kinds = []
     for key, label in _KINDS:
         if key in text and label not in kinds:
-            if key == "swapped" and "swapped angle" in text:
-                continue
             kinds.append(label)
     return kinds
 
 
+def counts(rows: Iterable[Row]) -> dict[str, dict[str, int]]:
+    """{kind: {"rows", "agree", "differ"}} for the kinds ENTRY, STATEMENT, DERIVED."""
+    out = {}
+    rows = list(rows)
+    for kind in (ENTRY, STATEMENT, DERIVED):
+        sel = [r for r in rows if r.kind == kind]
+        out[kind] = {"rows": len(sel), "agree": sum(r.verdict == AGREES for r in sel),
+                     "differ": sum(r.verdict == DIFFERS for r in sel)}
+    return out
+
+
 def summary(rows: Iterable[Row]) -> str:
-    """Counts of agreeing and differing rows and the kinds of correction found."""
+    """Counts by kind of row, the kinds of correction found, the rows that cannot fail
+    because of the model, and the readings taken of ambiguous places in the print."""
     rows = list(rows)
     n_ok = sum(r.verdict == AGREES for r in rows)
     n_bad = sum(r.verdict == DIFFERS for r in rows)
@@ -797,14 +964,27 @@ def summary(rows: Iterable[Row]) -> str:
         if r.verdict == DIFFERS:
             by_eq[r.equation] = by_eq.get(r.equation, 0) + 1
     lines = [f"{len(rows)} comparisons: {n_ok} agree, {n_bad} differ."]
+    for kind, c in counts(rows).items():
+        plural = {ENTRY: "printed entries", STATEMENT: "printed statements",
+                  DERIVED: "derived extra checks"}[kind]
+        lines.append(f"  {c['rows']} {plural}: {c['agree']} agree, {c['differ']} differ")
     if by_eq:
         lines.append("differing rows by equation: "
                      + ", ".join(f"({k}) {v}" for k, v in by_eq.items()))
     if kinds:
         lines.append("corrections found: " + "; ".join(f"{k} x{v}" for k, v in kinds.items()))
-    caveats = [r for r in rows if r.verdict == AGREES and r.correction]
-    for r in caveats:
-        lines.append(f"note ({r.equation}) {r.entry}: {r.correction}")
+    fixed: dict[str, list[str]] = {}
+    for r in rows:
+        if r.by_construction:
+            fixed.setdefault(r.by_construction, []).append(f"({r.equation}) {r.entry}")
+    for why, which in fixed.items():
+        lines.append(f"cannot fail because of the model ({len(which)} rows: "
+                     f"{', '.join(which)}): {why}")
+    compared = {r.equation for r in rows}
+    for eq, notes in paper.NOTES.items():
+        if eq in compared:
+            for entry, note in notes.items():
+                lines.append(f"reading ({eq}) {entry}: {note}")
     return "\n".join(lines)
 
 
@@ -819,7 +999,8 @@ if __name__ == "__main__":  # pragma: no cover
     _main()
 
 
-__all__ = ["AGREES", "DIFFERS", "Row", "compare", "correction_kinds", "display",
+__all__ = ["AGREES", "DERIVED", "DIFFERS", "ENTRY", "STATEMENT", "Row", "compare", "counts",
+           "correction_kinds", "display", "search_statement", "statement_holds", "statement_rows",
            "find_correction", "format_table", "run_paper_check", "short", "simplify_small",
            "summary"]
 

@@ -11,21 +11,47 @@ position errors between the exact and the sensor force loop.
 from __future__ import annotations
 
 import dataclasses
-import math
 from pathlib import Path
 
 import numpy as np
 
+from ..errors import ModelError
+from ..simulation.diagram import model_for
 from ..simulation.runner import simulate
 from ..simulation.scenario import Scenario
 from . import theorems
 
+#: the off-constraint start: this offset [rad] added to the constrained coordinates
+OFF_CONSTRAINT_OFFSET = 0.05
+#: and the horizon of that run [s] (at most the scenario's)
+OFF_CONSTRAINT_HORIZON = 2.0
+#: the horizon of the exact-vs-sensor force-loop comparison [s] (at most the scenario's)
+LOOP_HORIZON = 5.0
 
-def off_constraint(scenario: Scenario, dq2: float = 0.05) -> Scenario:
-    """The scenario started with q2 lifted by ``dq2`` off the constraint."""
-    q0 = np.zeros(7)
-    q0[6] = math.asin(-scenario.params["l1"] / scenario.params["l2"]) + dq2
-    return dataclasses.replace(scenario, q0=q0, on_constraint=False, horizon=2.0)
+
+def off_constraint(scenario: Scenario, offset: float = OFF_CONSTRAINT_OFFSET,
+                   horizon: float = OFF_CONSTRAINT_HORIZON) -> Scenario:
+    """The scenario started ``offset`` rad off its constraint, velocities as given.
+
+    The point on the constraint is the model's own solution
+    (:meth:`NumericModel.solve_constrained`) from the scenario's initial q; the
+    constrained coordinates are then moved by ``offset``, for any constraint the
+    scenario accepts.  The run is at most ``horizon`` s long.
+
+    Raises
+    ------
+    ModelError
+        if the offset leaves phi = 0 unchanged (a flat direction of phi).
+    """
+    model = model_for(scenario)
+    start = np.zeros(7) if scenario.q0 is None else np.asarray(scenario.q0, float)
+    q0 = model.solve_constrained(start)
+    q0[model.constrained_q] += offset
+    phi = model.fn.tangent(q0, np.zeros(4), model.p)[0]
+    if not np.all(np.abs(phi) > 1e-9):
+        raise ModelError(f"off_constraint: an offset of {offset:g} rad leaves phi = 0")
+    return dataclasses.replace(scenario, q0=q0, on_constraint=False,
+                               horizon=min(float(horizon), float(scenario.horizon)))
 
 
 def run_theorems(scenario: Scenario) -> dict:
@@ -44,7 +70,8 @@ def run_theorems(scenario: Scenario) -> dict:
         theorems.constraint_decay(runs["off_constraint"], off),
         sweep.paper_claim,
         sweep.derived,
-        theorems.loop_choice_invariance(scenario, runs=loop_runs),
+        theorems.loop_choice_invariance(scenario, horizon=min(LOOP_HORIZON, scenario.horizon),
+                                        runs=loop_runs),
     ]
     return {"results": results, "runs": runs, "sweep": sweep, "sweep_runs": sweep_runs,
             "loop_runs": loop_runs, "off": off}
@@ -81,7 +108,8 @@ def theorem_figure(report: dict, scenario: Scenario, path: Path) -> Path:
     phi = off.signals["phi"][:, 0]
     sc = report["off"]
     a, b = sc.alpha, sc.beta
-    dphi0 = sc.params["l2"] * math.cos(off.signals["q"][0, 6]) * off.signals["dw"][0, 3]
+    decay = next(r for r in report["results"] if r.name == "constraint stabilization")
+    dphi0 = decay.measured["dphi0"]
     ax.plot(t, phi, color="tab:blue", lw=3, alpha=0.6, label=r"simulated $\phi(t)$")
     ax.plot(t, theorems._phi_analytic(t, phi[0], dphi0, a, b), "k--",
             label=rf"$\ddot\phi + 2\alpha\dot\phi + \beta^2\phi = 0$, $\alpha=\beta={a:g}$")

@@ -61,12 +61,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import linalg, optimize
 
-from ..blocks.force import force_feedback, z_m1
 from ..blocks.plant import PlantCore, contact
 from ..blocks.ports import as_matrix
 from ..blocks.position import lyapunov
-from ..blocks.reference import ReferenceCore
-from ..simulation.diagram import model_for
+from ..errors import ModelError
+from ..simulation.diagram import model_for, plant_model_for
 from ..simulation.runner import RunResult, simulate
 from ..simulation.scenario import Scenario
 
@@ -221,21 +220,47 @@ def adaptive_lyapunov_nonincreasing(run: RunResult, rel_tol: float = 1e-9,
 # ---------------------------------------------------------------------- (28)-(32)
 
 
+def constraint_branches(model, q: np.ndarray) -> list[np.ndarray]:
+    """The distinct values of the constrained coordinates on phi = 0 near q.
+
+    The model's own solver (:meth:`NumericModel.solve_constrained`) started from the
+    constrained coordinates of ``q``, from their mirror images pi - q_c, and from a few
+    fixed values; roots that coincide (within 1e-9 modulo 2 pi) are kept once.
+    """
+    idx = model.constrained_q
+    base = np.array(q, dtype=float)
+    starts = [base[idx], math.pi - base[idx]] + [np.full(len(idx), v)
+                                                  for v in (-1.2, -0.5, 0.5, 1.2)]
+    roots: list[np.ndarray] = []
+    for start in starts:
+        trial = base.copy()
+        trial[idx] = start
+        try:
+            root = model.solve_constrained(trial)[idx]
+        except ModelError:
+            continue
+        wrapped = (root + math.pi) % (2 * math.pi) - math.pi
+        if not any(np.max(np.abs(wrapped - r)) < 1e-9 for r in roots):
+            roots.append(wrapped)
+    if not roots:
+        raise ModelError("constraint: the solver finds no point of phi = 0")
+    return roots
+
+
 def sup_lambda_max_ML(scenario: Scenario, n_theta: int = 61, n_q1: int = 121,
                       refine: bool = True) -> dict:
     """sup over configurations on the constraint of lambda_max(M_L(q)).
 
-    M_L does not depend on (x, y) or the wheel angles; on the constraint q2 takes
-    one of the two roots of l1 + l2 sin q2 = 0, so the sup is over (theta, q1,
-    branch).  A grid of n_theta x n_q1 points on [-pi, pi)^2 for both branches,
-    then a Nelder-Mead refinement from the best grid point.
+    M_L does not depend on (x, y) or the wheel angles; on the constraint the
+    constrained coordinates take one of the roots of phi = 0 that the model's solver
+    finds (:func:`constraint_branches`), so the sup is over (theta, q1, branch).  A
+    grid of n_theta x n_q1 points on [-pi, pi)^2 for every branch, then a Nelder-Mead
+    refinement from the best grid point.
     """
     model = model_for(scenario)
     q0 = model.initial_state()
     idx = model.constrained_q
-    branches = [q0[idx].copy()]
-    if idx == [6]:
-        branches.append(np.array([math.pi - q0[6]]))
+    branches = constraint_branches(model, q0)
 
     def lam(theta: float, q1: float, branch: np.ndarray) -> float:
         q = q0.copy()
@@ -378,13 +403,20 @@ def _phi_analytic(t: np.ndarray, phi0: float, dphi0: float, alpha: float,
     return np.array([(linalg.expm(A * tk) @ x0)[0] for tk in t])
 
 
+def constraint_rate(model, q: np.ndarray, dw: np.ndarray) -> np.ndarray:
+    """phi_dot = J_w(q) w_dot, with J_w = d phi / d w from the plant's generated code."""
+    Jw = model.fn.plant(np.asarray(q, float), np.asarray(dw, float), model.p)[5]
+    return Jw @ np.asarray(dw, float)
+
+
 def constraint_decay(run: RunResult, scenario: Scenario, rel_tol: float = 1e-4,
                      rate_rtol: float = 0.02, floor_rel: float = 1e-6) -> TheoremResult:
     """phi(t) follows the stabilization phi_dd + 2 alpha phi_d + beta^2 phi = 0.
 
-    ``scenario`` supplies the claimed alpha, beta and the geometry.  phi(0) and
-    phi_dot(0) = dphi/dq2 * q2_dot(0) = l2 cos(q2) dq2(0) are read from the run's
-    first sample; the simulated phi(t) is compared with the analytic solution.
+    ``scenario`` supplies the claimed alpha, beta and the constraint.  phi(0) is read
+    from the run's first sample and phi_dot(0) = J_w(q(0)) w_dot(0) from the plant's
+    own constraint Jacobian (any constraint the scenario accepts); the simulated
+    phi(t) is compared with the analytic solution.
     Holds when max |phi - phi_analytic| <= rel_tol |phi(0)| and the fitted decay
     rate matches the analytic solution's over the same window within rate_rtol.
     The predicted asymptotic rate is -max Re(root of s^2 + 2 alpha s + beta^2)
@@ -397,9 +429,8 @@ def constraint_decay(run: RunResult, scenario: Scenario, rel_tol: float = 1e-4,
     phi = np.asarray(run.signals["phi"], float)[:, 0]
     q = np.asarray(run.signals["q"], float)
     dw = np.asarray(run.signals["dw"], float)
-    l2 = float(scenario.params["l2"])
     phi0 = float(phi[0])
-    dphi0 = float(l2 * math.cos(q[0, 6]) * dw[0, 3])  # the paper's phi = l1 + l2 sin q2
+    dphi0 = float(constraint_rate(plant_model_for(scenario), q[0], dw[0])[0])
     a, b = float(scenario.alpha), float(scenario.beta)
     ref = _phi_analytic(t, phi0, dphi0, a, b)
     roots = np.roots([1.0, 2.0 * a, b * b])
@@ -445,37 +476,79 @@ def constraint_decay(run: RunResult, scenario: Scenario, rel_tol: float = 1e-4,
 # ---------------------------------------------------------------------- (33)-(34)
 
 
+def desired_w(model, reference, t: float, q: np.ndarray):
+    """w_d, w_d_dot, w_d_ddot at time t, from the scenario's reference alone.
+
+    zeta_d(t) = offset + amplitude sin(frequency t + phase) and its derivatives, in
+    closed form; the constrained coordinates of w_d from the model's constraint
+    solver (:meth:`NumericModel.solve_constrained`, started at ``q``);
+    w_d_dot = L zeta_d_dot, w_d_ddot = L zeta_d_ddot + L_dot zeta_d_dot (17).  (The
+    reference block computes the same quantities by its own warm-started Newton
+    iteration; this is the check's independent account.)
+
+    Returns
+    -------
+    (w_d, dw_d, ddw_d, q_d): q_d is q with the manipulator coordinates of w_d.
+    """
+    off, amp, freq, ph = (np.asarray(getattr(reference, f), float)
+                          for f in ("offset", "amplitude", "frequency", "phase"))
+    arg = freq * t + ph
+    z, dz, ddz = off + amp * np.sin(arg), amp * freq * np.cos(arg), -amp * freq**2 * np.sin(arg)
+    qd = np.array(q, dtype=float)
+    for j, i in enumerate(model.free_w):
+        if i >= 2:  # a manipulator coordinate: w index i is q index i + 3
+            qd[i + 3] = z[j]
+    qd = model.solve_constrained(qd)
+    idx = model.constrained_q
+    for _ in range(2):  # polish the solver's 1e-12 to round-off (e_w is multiplied by K0)
+        phi, dphi = model.fn.tangent(qd, np.zeros(4), model.p)[:2]
+        qd[idx] -= np.linalg.solve(dphi, phi)
+    wd = np.empty(4)
+    wd[model.free_w] = z
+    wd[model.constrained_w] = qd[model.constrained_q]
+    L = model.fn.reduced(qd, np.zeros(4), model.p)[3]
+    dwd = L @ dz
+    Ldot = model.fn.tangent(qd, dwd, model.p)[3]
+    return wd, dwd, L @ ddz + Ldot @ dz, qd
+
+
 def _force_terms(run: RunResult, scenario: Scenario) -> dict[str, np.ndarray]:
-    """Along a nonadaptive run: lambda_0 = lam_free + lam_gain u_p, v of (26), the right
-    side of the paper's (34) (without 1 + K_f), and e_lambda."""
+    """Along a nonadaptive run, computed without the force block's code:
+
+    * lambda_0: the plant's own contact force (:func:`posforce.blocks.plant.contact` of
+      the true plant's lam_free, lam_gain) under the position torques u_p alone;
+    * v = Z M1 (w_d_dd - K1 e_w_d - K0 e_w) of (26), with w_d from the scenario's
+      reference (:func:`desired_w`), w from the plant's kinematics and
+      Z M1 = (J_w M1^-1 J_w^T)^-1 J_w from the plant's generated M1 and J_w (of the
+      controller's parameters), not from the force block's generated function or
+      :func:`posforce.blocks.force.z_m1`;
+    * the right side of the paper's (34) (without 1 + K_f), with the plant's w_dd;
+    * e_lambda as recorded (lambda_h of the contact block minus lambda_d).
+    """
     model = model_for(scenario)
-    core = PlantCore(model)
-    refc = ReferenceCore(model)
-    R = scenario.reference
+    plant_model = plant_model_for(scenario, model)
+    core = PlantCore(plant_model)
     g = scenario.gains
     k = len(model.inputs.constraint)
     K0, K1 = as_matrix(g.K0, 4), as_matrix(g.K1, 4)
-    lamd = np.atleast_1d(np.asarray(g.lambda_d, float))
     q = np.asarray(run.signals["q"], float)
     dw = np.asarray(run.signals["dw"], float)
     up = np.asarray(run.signals["u_p"], float)
     u = np.asarray(run.signals["u"], float)
     n = len(run.t)
     lam0, v, rhs34 = (np.empty((n, k)) for _ in range(3))
-    args = tuple(np.asarray(getattr(R, f), float)
-                 for f in ("offset", "amplitude", "frequency", "phase"))
+    q_guess = q[0]
     for i, ti in enumerate(run.t):
         x = np.concatenate((q[i], dw[i]))
         _, MJ, MB, Mn, _, lam_free, lam_gain = core.terms(x, scenario.alpha, scenario.beta)
-        lam0[i] = lam_free + lam_gain @ up[i]
-        out = refc.evaluate(float(ti), *args, lamd)
-        wd, dwd, ddwd = (out[refc.ports[name]] for name in ("w_d", "dw_d", "ddw_d"))
-        M1, Jw, _, w = model.fn.force(q[i], model.p)
-        ZM1 = z_m1(M1, Jw)
-        v[i] = force_feedback(ZM1, w, dw[i], wd, dwd, ddwd, K0, K1)
+        lam0[i] = contact(lam_free, lam_gain, up[i])
+        wd, dwd, ddwd, q_guess = desired_w(model, scenario.reference, float(ti), q_guess)
+        _, M1, _, _, _, Jw, _ = model.fn.plant(q[i], dw[i], model.p)
+        w = model.fn.zeta(q[i], model.p)[0]
+        ZM1 = np.linalg.solve(Jw @ np.linalg.solve(M1, Jw.T), Jw)
+        v[i] = ZM1 @ (ddwd - K1 @ (dw[i] - dwd) - K0 @ (w - wd))
         ddw = MB @ u[i] + MJ @ contact(lam_free, lam_gain, u[i]) - Mn  # the plant's w_dd
-        # the paper's (34): -Z M1 (e_w_dd + K1 e_w_d + K0 e_w), written as the printed
-        # statement (not a law of the software)
+        # the paper's (34) as printed: -Z M1 (e_w_dd + K1 e_w_d + K0 e_w)
         rhs34[i] = -ZM1 @ ((ddw - ddwd) + K1 @ (dw[i] - dwd) + K0 @ (w - wd))
     el = np.asarray(run.signals["e_lambda"], float)
     return {"lambda_0": lam0, "v": v, "rhs34": rhs34, "e_lambda": el}
@@ -514,13 +587,14 @@ def force_relation(run: RunResult, scenario: Scenario, rel_tol: float = 1e-6
 
 
 def force_error_sweep(scenario: Scenario, Kf_values=(10.0, 100.0, 1000.0),
-                      horizon: float = 20.0, window: float = 2.0 * math.pi,
+                      horizon: float | None = None, window: float = 2.0 * math.pi,
                       claim_tol: float = 1e-2, scaling_rtol: float = 1e-3,
                       runs: dict | None = None) -> ForceSweep:
     """Steady force error of the nonadaptive case for several K_f.
 
+    Each run covers ``horizon`` seconds (None: the scenario's own horizon).
     "Steady" = mean of e_lambda over the last ``window`` seconds (default one period
-    of the paper's reference).  For each K_f:
+    of the paper's reference; at most the horizon).  For each K_f:
 
     * predicted = mean of (lambda_0 + v) / (1 + K_f) over the same window, from the
       run's own states (the derived relation (*));
@@ -536,9 +610,10 @@ def force_error_sweep(scenario: Scenario, Kf_values=(10.0, 100.0, 1000.0),
     rows = []
     relations = []
     lamd = float(np.atleast_1d(scenario.gains.lambda_d)[0])
+    horizon = float(scenario.horizon if horizon is None else horizon)
     for Kf in Kf_values:
         s = dataclasses.replace(scenario, gains=dataclasses.replace(
-            scenario.gains, Kf=float(Kf) * np.eye(1)), horizon=float(horizon))
+            scenario.gains, Kf=float(Kf) * np.eye(1)), horizon=horizon)
         run = simulate(s, "nonadaptive", progress=False)
         if runs is not None:
             runs[Kf] = run
@@ -570,9 +645,11 @@ def force_error_sweep(scenario: Scenario, Kf_values=(10.0, 100.0, 1000.0),
         "force error vanishes", "(34): (I + K_f) e_lambda = -Z M1 (e_w_dd + K1 e_w_d + K0 e_w)",
         bool(paper_holds),
         {"max_abs_steady_e_lambda": steady_abs, "claim_tol_N": claim_tol * lamd,
+         "horizon": horizon,
          "max_final_abs_position_error": worst_pos,
          "max_abs_paper_34_prediction": max(abs(r["paper_34"]) for r in rows)},
-        f"with the position errors at {worst_pos:.2e} at t = {horizon:g} s, (34) predicts "
+        f"over [0, {horizon:g}] s, with the position errors at {worst_pos:.2e} at the end "
+        f"(t = {horizon:g} s), (34) predicts "
         f"e_lambda -> 0 (its right side is <= "
         f"{max(abs(r['paper_34']) for r in rows):.1e} N here); the steady e_lambda is "
         + ", ".join(f"{r['steady_e_lambda']:.4g} N (K_f = {r['Kf']:g})" for r in rows)
@@ -637,7 +714,8 @@ def loop_choice_invariance(scenario: Scenario, horizon: float | None = 5.0,
 
 
 __all__ = [
-    "ForceSweep", "TheoremResult", "adaptive_lyapunov_nonincreasing", "constraint_decay",
+    "ForceSweep", "TheoremResult", "adaptive_lyapunov_nonincreasing", "constraint_branches",
+    "constraint_decay", "constraint_rate", "desired_w",
     "exponential_bound", "force_error_sweep", "force_relation", "loop_choice_invariance",
     "lyapunov_nonincreasing", "sup_lambda_max_ML",
 ]

@@ -6,12 +6,15 @@ generated C, C1, C_L and the energy rate are consistent with Q, M1, M_L and E.""
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from posforce.blocks import force as force_block
 from posforce.derivation import numeric_model
 
 SETTINGS = settings(max_examples=40, deadline=None)
@@ -171,33 +174,30 @@ def test_tangent_basis_annihilates_the_constraint_jacobian(params, q):
     assert np.max(np.abs(Jw @ L)) <= RTOL * mag(Jw, L)
 
 
-def _Z(M1: np.ndarray, Jw: np.ndarray) -> np.ndarray:
-    """Z = (J_w M1^-1 J_w^T)^-1 J_w M1^-1 of (23), computed here independently."""
-    X = np.linalg.solve(M1, Jw.T)
-    return np.linalg.solve(Jw @ X, X.T)
+def _kkt_multiplier(M1: np.ndarray, Jw: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """lambda of [[M1, -J_w^T], [J_w, 0]] [w_dd; lambda] = [-f; 0]: the multiplier of the
+    constrained dynamics (13) with J_w w_dd = 0, which (23) writes as Z f."""
+    k = Jw.shape[0]
+    K = np.block([[M1, -Jw.T], [Jw, np.zeros((k, k))]])
+    return np.linalg.solve(K, np.concatenate([-f, np.zeros(k)]))[M1.shape[0]:]
 
 
 @SETTINGS
-@given(params_st, q_st)
-def test_Z_is_the_inertia_weighted_left_inverse_of_Jw_transpose(params, q):
+@given(params_st, q_st, vec(4, 100.0))
+def test_the_force_blocks_Z_M1_is_the_Z_of_23_times_M1(params, q, f):
+    # Z M1 as the force block computes it (its generated function, blocks.force.z_m1),
+    # against the plant's own M1 and J_w and the multiplier of a constrained solve
     m = numeric_model(params)
-    M1 = m.M1(q)
-    Jw = outputs(m.fn.linearized, q, np.zeros(4), m.p)["Jw"]
+    M1f, Jwf = m.fn.force(q, m.p)[:2]
+    ZM1 = force_block.z_m1(M1f, Jwf)
+    P = outputs(m.fn.plant, q, np.zeros(4), m.p)
+    M1, Jw = P["M1"], P["Jw"]
     L = outputs(m.fn.reduced, q, np.zeros(4), m.p)["L"]
-    Z = _Z(M1, Jw)
+    Z = np.linalg.solve(M1.T, ZM1.T).T
     assert np.max(np.abs(Z @ Jw.T - np.eye(Jw.shape[0]))) <= 1e-9
-    # Z M1 L = 0: Z M1 w_dd = 0 for every motion on the surface, as (33) uses
-    assert np.max(np.abs(Z @ M1 @ L)) <= RTOL * mag(Z) * mag(M1)
-
-
-@SETTINGS
-@given(params_st, q_st)
-def test_numeric_model_Z_is_the_Z_of_23(params, q):
-    m = numeric_model(params)
-    Jw = outputs(m.fn.linearized, q, np.zeros(4), m.p)["Jw"]
-    Z = m.Z(q)
-    assert np.max(np.abs(Z @ Jw.T - np.eye(Jw.shape[0]))) <= 1e-9
-    assert np.allclose(Z, _Z(m.M1(q), Jw), rtol=1e-9, atol=1e-12 * mag(Z))
+    assert np.max(np.abs(ZM1 @ L)) <= RTOL * mag(ZM1) * mag(L)
+    lam = _kkt_multiplier(M1, Jw, f)
+    assert np.max(np.abs(Z @ f - lam)) <= 1e-8 * mag(lam, Z @ f)
 
 
 # --------------------------------------------------------------- regressor (35)
@@ -228,16 +228,56 @@ def test_regressor_known_part_does_not_depend_on_the_unknown(params, q, dw, zr_d
 
 
 # ------------------------------------------- a former defect: R = adj / det, not inv + simplify
-@given(eps=st.floats(-1e-9, 1e-9), k=st.integers(0, 1))
+#: where tan(theta) = l / e, simplify(Rinv.inv()) once left R[0,0] as 0/0
+@given(eps=st.floats(-1e-6, 1e-6, allow_nan=False), k=st.integers(0, 1))
 @settings(max_examples=20, deadline=None)
 def test_R_is_accurate_where_tan_theta_equals_l_over_e(eps, k):
-    # simplify(Rinv.inv()) once left R[0,0] as 0/0 at tan(theta) = l/e
     m = numeric_model()
     q = np.zeros(7)
     q[2] = math.atan2(m.params["l"], m.params["e"]) + k * math.pi + eps
-    m = numeric_model()
-    q = np.zeros(7)
-    q[2] = math.atan2(m.params["l"], m.params["e"])
     P = outputs(m.fn.platform, q, m.p)
     G, R, dh = P["G"], P["R"], P["dh"]
     assert np.max(np.abs(dh @ G @ R - np.eye(2))) <= 1e-9
+
+
+def _recorded(monkeypatch, module, name: str) -> list[tuple]:
+    """Calls of ``module.name`` from now on: a list of the argument tuples (copies)."""
+    calls: list[tuple] = []
+    real = getattr(module, name)
+
+    @functools.wraps(real)
+    def spy(*args):
+        calls.append(tuple(np.array(a, dtype=float, copy=True) for a in args))
+        return real(*args)
+
+    monkeypatch.setattr(module, name, spy)
+    return calls
+
+
+def test_the_drawn_angles_reach_R_near_tan_theta_equal_l_over_e(monkeypatch):
+    # the property test above must try both branches theta0 and theta0 + pi and a
+    # neighbourhood of each, not one point
+    m = numeric_model()
+    theta0 = math.atan2(m.params["l"], m.params["e"])
+    calls = _recorded(monkeypatch, m.fn, "platform")
+    test_R_is_accurate_where_tan_theta_equals_l_over_e()
+    thetas = np.array([c[0][2] for c in calls])
+    assert len(calls) >= 10
+    offsets = np.where(np.abs(thetas - theta0) < 1e-3, thetas - theta0, thetas - theta0 - math.pi)
+    assert np.all(np.abs(offsets) <= 1e-6 + 1e-15)
+    assert np.any(np.abs(thetas - theta0) < 1e-3) and np.any(np.abs(thetas - theta0 - math.pi)
+                                                             < 1e-3)
+    assert len(set(np.round(offsets, 15))) >= 3
+
+
+def test_the_drawn_parameters_and_configurations_reach_the_force_blocks_Z(monkeypatch):
+    m = numeric_model()
+    calls = _recorded(monkeypatch, force_block, "z_m1")
+    gen = _recorded(monkeypatch, m.fn, "force")
+    test_the_force_blocks_Z_M1_is_the_Z_of_23_times_M1()
+    assert len(calls) == len(gen) >= 10
+    qs = np.array([c[0] for c in gen])
+    ps = np.array([c[1] for c in gen])
+    assert len({tuple(q) for q in qs}) >= 10      # distinct configurations ...
+    assert len({tuple(p) for p in ps}) >= 10      # ... and distinct physical parameters
+    assert np.ptp(qs[:, 6]) > 0.5                 # q2 spread over its range

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 import sympy as sp
+
 from posforce.derivation.model import symbolic_model, zr_d, zr_dd
 from posforce.derivation.regressor import NotLinearError, linear_parametrization
 

@@ -3,14 +3,26 @@ rejects a model with the matrix it checks corrupted (verification.identities).""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import sympy as sp
+
+from posforce.blocks import force as force_block
+from posforce.derivation.numeric import NumericModel
 from posforce.verification import identities as ids
+
+from . import mutants
 
 
 @pytest.fixture(scope="module")
 def M():
     return ids.default_model()
+
+
+@pytest.fixture(scope="module")
+def numeric(M):
+    """The numeric model the software runs for M's inputs (its generated module)."""
+    return NumericModel(inputs=M.inputs)
 
 
 def flipped(matrix: sp.MatrixBase, i: int, j: int) -> sp.Matrix:
@@ -200,25 +212,90 @@ def test_ML_skew_check_rejects_a_doubled_CL(M):
     assert_fails(ids.check_ML_skew(ids.corrupted(M, CL=2 * M.CL)))
 
 
-def test_Z_is_a_left_inverse_of_the_constraint_jacobian_transpose(M):
-    assert_holds(ids.check_Z_inverse(M))
+def test_Z_of_the_force_block_is_a_left_inverse_of_the_constraint_jacobian_transpose(M):
+    result = ids.check_Z_inverse(M)
+    assert_holds(result)
+    assert "blocks.force.z_m1" in result.detail
 
 
-def test_Z_check_rejects_Z_without_its_normalizing_inverse(M):
-    # Z = J_w instead of (J_w M1^-1 J_w^T)^-1 J_w M1^-1
-    assert_fails(ids.check_Z_inverse(ids.corrupted(M, Z=M.Jw)))
+@pytest.mark.parametrize("wrong", [lambda M1: 7.0 * np.eye(4),
+                                   lambda M1: np.diag([1.0, 2.0, 3.0, 4.0])],
+                         ids=["7 I", "diag(1, 2, 3, 4)"])
+def test_a_wrong_inertia_inside_Z_is_caught(M, numeric, monkeypatch, wrong):
+    # the generated force function is what the force block calls: break its M1
+    monkeypatch.setattr(numeric.fn, "force", mutants.with_wrong_M1(numeric.fn.force, wrong))
+    result = ids.check_Z_inverse(M, numeric=numeric)
+    assert_fails(result)
+    assert result.residual > 1e-3
+    # Z M1 L = 0 cannot see it (J_w L = 0 annihilates any (J_w X J_w^T)^-1 J_w), as
+    # its docstring says
+    assert ids.check_Z_annihilates_tangent(M, numeric=numeric).holds
 
 
-def test_Z_is_the_inertia_weighted_inverse_that_annihilates_tangent_motion(M):
+def test_a_transposed_Jw_inside_Z_is_caught(M, numeric, monkeypatch):
+    monkeypatch.setattr(numeric.fn, "force", mutants.with_transposed_Jw(numeric.fn.force))
+    assert_fails(ids.check_Z_inverse(M, numeric=numeric))
+    assert_fails(ids.check_Z_annihilates_tangent(M, numeric=numeric))
+
+
+def test_Z_of_the_force_block_annihilates_tangent_motion(M):
     assert_holds(ids.check_Z_annihilates_tangent(M))
 
 
-def test_Z_check_rejects_the_unweighted_pseudo_inverse(M):
+def test_the_unweighted_pseudo_inverse_in_the_force_block_is_caught_by_Z_M1_L(M, monkeypatch):
     # (J_w J_w^T)^-1 J_w is also a left inverse of J_w^T, but not the Z of (23)
-    Z = (M.Jw.T * (M.Jw * M.Jw.T).inv()).T
-    bad = ids.corrupted(M, Z=Z)
-    assert ids.check_Z_inverse(bad).holds
-    assert_fails(ids.check_Z_annihilates_tangent(bad))
+    monkeypatch.setattr(force_block, "z_m1", mutants.unweighted_z_m1)
+    assert ids.check_Z_inverse(M).holds
+    assert_fails(ids.check_Z_annihilates_tangent(M))
+
+
+def test_the_Z_checks_evaluate_the_objects_the_compiled_force_kernel_calls(M, numeric,
+                                                                         monkeypatch):
+    # the force block's compiled kernel calls blocks.force.z_m1 and the numba build of
+    # the generated force function; the check calls the same z_m1 and the same function
+    from posforce.blocks.kernels import kernels
+
+    kern = kernels(numeric)
+    assert kern.z_m1 is force_block.z_m1
+    assert numeric.jit.force.py_func is numeric.fn.force
+    calls = []
+    real = force_block.z_m1
+
+    def spy(M1, Jw):
+        calls.append(M1.copy())
+        return real(M1, Jw)
+
+    monkeypatch.setattr(force_block, "z_m1", spy)
+    ids.check_Z_inverse(M, samples=3, numeric=numeric)
+    assert len(calls) == 3 and not np.allclose(calls[0], calls[1])  # 3 distinct points
+
+
+# --------------------------------------------------------------- generated code
+def test_the_generated_functions_equal_the_symbolic_matrices(M):
+    result = ids.check_generated_matches_symbolic(M, samples=4)
+    assert_holds(result)
+    assert "13 generated functions" in result.detail
+
+
+@pytest.mark.parametrize("function, output, index", [("plant", "n1", (0,)),
+                                                     ("generalized", "C", (0, 2))])
+def test_a_dropped_coriolis_term_in_the_generated_code_is_caught(M, numeric, monkeypatch,
+                                                                function, output, index):
+    mutant, dropped = mutants.drop_term(numeric.fn, function, output, index)
+    assert dropped  # one additive term of an entry of C (or of C1 w_dot + D1)
+    monkeypatch.setattr(numeric.fn, function, mutant)
+    result = ids.check_generated_matches_symbolic(M, samples=4, numeric=numeric)
+    assert_fails(result)
+    assert f"{function}.{output}" in result.detail
+
+
+def test_a_wrong_inertia_in_the_generated_force_function_is_caught_by_the_comparison(
+        M, numeric, monkeypatch):
+    monkeypatch.setattr(numeric.fn, "force", mutants.with_wrong_M1(numeric.fn.force,
+                                                                   lambda M1: 7 * np.eye(4)))
+    result = ids.check_generated_matches_symbolic(M, samples=3, numeric=numeric)
+    assert_fails(result)
+    assert "force.M1" in result.detail
 
 
 # --------------------------------------------------------------- regressor (35)

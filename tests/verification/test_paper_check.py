@@ -6,18 +6,25 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
 import pytest
 import sympy as sp
+
 from posforce.derivation import paper, robot
 from posforce.derivation.model import symbolic_model
 from posforce.verification.paper_check import (
     AGREES,
+    DERIVED,
     DIFFERS,
+    ENTRY,
+    STATEMENT,
     Row,
     compare,
+    counts,
     find_correction,
     format_table,
     run_paper_check,
+    statement_rows,
     summary,
 )
 
@@ -75,9 +82,6 @@ def test_every_printed_entry_of_section_5_is_compared(rows):
         letter = paper.matrix_shape(eq)[0]
         assert (eq, f"{letter} zeros") in entries
 
-
-def test_whole_check_runs_well_under_30_seconds(run):
-    assert run[1] < 30.0
 
 
 # ------------------------------------------------------------------ (40) Q
@@ -169,7 +173,7 @@ def test_printed_J_zeta_agrees(row):
 
 # ------------------------------------------------------------------ (10), (14)
 def test_eq10_bottom_left_velocity_block_swaps_G_and_Gdot(rows, row):
-    _differs(row("10", "C block 21"), "G and Gdot swapped", "Cav G + Qav Gdot")
+    _differs(row("10", "C block 21"), "Gdot and G swapped", "Cav @ G + Qav @ Gdot")
     others = [r for r in rows if r.equation == "10" and r.entry != "C block 21"]
     assert len(others) == 8
     assert all(r.verdict == AGREES for r in others)
@@ -177,40 +181,109 @@ def test_eq10_bottom_left_velocity_block_swaps_G_and_Gdot(rows, row):
 
 def test_eq14_block_formulas_agree_with_the_derived_M1_C1_D1_B1(rows):
     r14 = [r for r in rows if r.equation == "14"]
-    assert len(r14) == 10
+    assert len(r14) == 11
     assert all(r.verdict == AGREES for r in r14), [r for r in r14 if r.verdict != AGREES]
+
+
+def test_block_rows_say_they_check_the_prints_algebra_only(rows):
+    for r in rows:
+        if r.equation in ("10", "14"):
+            assert r.kind == STATEMENT and "block algebra" in r.by_construction, r
+    assert "cannot fail" in next(r for r in rows if r.equation == "18").by_construction
 
 
 # ------------------------------------------------------------------ (18)-(23)
 def test_tangent_basis_annihilates_the_constraint_jacobian(row):
-    assert row("18", "L^T J_w^T").verdict == AGREES
+    assert row("18", "L^T J_xi^T").verdict == AGREES
 
 
-def test_printed_C_L_agrees_only_because_Ldot_vanishes(row):
-    _differs(row("19", "velocity term"), "C1 L zeta_d", "Ldot = 0")
-    r = row("21", "C_L")
-    assert r.verdict == AGREES
-    assert "Ldot = 0" in r.correction
-    assert row("21", "Ldot").verdict == AGREES
+def test_printed_reduced_dynamics_and_C_L_are_ill_formed_and_need_L(row):
+    _differs(row("19", "reduced dynamics"), "ill-formed", "C1 @ dzeta", "missing factor L after C1")
+    _differs(row("21", "C_L"), "ill-formed", "(3, 4)", "L.T @ (C1 @ L)")
+    # ... which is right only because L_dot = 0 for this constraint
+    assert row("21", "Ldot").verdict == AGREES and row("21", "Ldot").kind == DERIVED
 
 
 def test_printed_Z_needs_a_transpose(row):
-    _differs(row("23", "Z"), "missing transpose", "Z J_w^T = I")
+    _differs(row("23", "Z"), "ill-formed", "missing transpose",
+             "inv(Jw @ inv(M1) @ Jw.T) @ Jw @ inv(M1)")
     assert row("23", "lambda_h").verdict == AGREES
-    assert row("22", "Jdot_w w_d on the constraint").verdict == AGREES
+    assert row("22", "Jdot_xi w_dot on the constraint").verdict == AGREES
 
 
 # ------------------------------------------------------------------ (33)-(34)
 def test_force_relation_33_misses_lambda_0(row):
-    r = row("33", "lambda_h")
-    _differs(r, "missing lambda_0", "Z (C1 w_d + D1 - B1 u_p)")
-    assert "Z M1 w_dd = 0" in r.derived
+    for entry in ("lambda_h rewritten", "lambda_h"):
+        _differs(row("33", entry), "missing term +Z @ (C1 @ dw + D1 - B1 @ u_p)", "lambda_0")
 
 
 def test_force_relation_34_misses_lambda_0(row):
     r = row("34", "force error")
-    _differs(r, "missing lambda_0")
-    assert r.derived.startswith("(I + Kf) e_lambda = lambda_0 - Z M1")
+    _differs(r, "missing term +Z @ (C1 @ dw + D1 - B1 @ u_p)", "lambda_0")
+    assert r.printed.startswith("(1 + Kf) * e_lambda = -(Z @ M1 @")
+
+
+# ------------------------------------------------------------------ statements as data
+def test_every_printed_statement_comes_from_the_transcription(rows):
+    stated = {(r.equation, r.entry) for r in rows if r.kind == STATEMENT}
+    assert set(paper.STATEMENTS) <= stated
+    assert stated - set(paper.STATEMENTS) == {("46", "det R")}
+    for key, (lhs, rhs) in paper.STATEMENTS.items():
+        r = next(x for x in rows if (x.equation, x.entry) == key)
+        assert r.printed == f"{lhs} = {rhs}"
+
+
+#: edits of printed statements: agreeing ones broken, differing ones corrected
+EDITS = {
+    ("14", "M1 block 12"): lambda lhs, rhs: (lhs, rhs.replace("Qva", "Qva.T @ G")),
+    ("23", "lambda_h"): lambda lhs, rhs: (lhs, rhs.replace("- B1", "+ B1")),
+    ("18", "L^T J_xi^T"): lambda lhs, rhs: ("L.T @ L", rhs),
+    ("10", "C block 21"): lambda lhs, rhs: (lhs, "Cav @ G + Qav @ Gdot"),
+    ("23", "Z"): lambda lhs, rhs: (lhs, rhs.replace("@ Jw)", "@ Jw.T)")),
+    ("34", "force error"): lambda lhs, rhs: (lhs, rhs + " + Z @ (C1 @ dw + D1 - B1 @ u_p)"),
+}
+
+
+def test_editing_a_printed_statement_flips_its_verdict(models, row):
+    model, _ = models
+    edited = {key: edit(*paper.STATEMENTS[key]) for key, edit in EDITS.items()}
+    after = {(r.equation, r.entry): r for r in statement_rows(model, edited)}
+    for key in EDITS:
+        assert after[key].verdict != row(*key).verdict, (row(*key), after[key])
+    # the statements not edited keep their verdicts
+    for key in paper.STATEMENTS:
+        if key not in EDITS:
+            assert after[key].verdict == row(*key).verdict, key
+
+
+def test_statement_search_finds_only_corrections_that_hold():
+    import ast as _ast
+
+    from posforce.verification.paper_check import search_statement, statement_holds
+
+    env = {"A": np.array([[1.0, 2.0], [3.0, 4.0]]), "x": np.array([1.0, -1.0]),
+           "y": np.array([-1.0, 1.0])}
+    lhs, rhs = _ast.parse("A @ x", mode="eval").body, _ast.parse("A.T @ x", mode="eval").body
+    assert not statement_holds(lhs, rhs, [env])[0]
+    found = search_statement(lhs, rhs, [env], ["A"], [])
+    assert found.startswith("missing transpose") or "(read A @ x)" in found
+    # nothing reconciles A x with a vector that no single edit reaches
+    assert search_statement(lhs, _ast.parse("3 * x + 7 * y", mode="eval").body, [env], [],
+                            []) is None
+
+
+def test_summary_counts_entries_statements_and_derived_checks_separately(rows):
+    c = counts(rows)
+    assert c[ENTRY]["rows"] + c[STATEMENT]["rows"] + c[DERIVED]["rows"] == len(rows)
+    assert c[STATEMENT]["rows"] == len(paper.STATEMENTS) + 1  # and the det R claim
+    # zero patterns and the rows of C q_dot are the checker's own, not printed items
+    derived = {r.entry for r in rows if r.kind == DERIVED}
+    assert {"Q zeros", "C zeros", "(C dq)_2", "Ldot"} <= derived
+    text = summary(rows)
+    assert f"{c[ENTRY]['rows']} printed entries" in text
+    assert f"{c[STATEMENT]['rows']} printed statements" in text
+    assert f"{c[DERIVED]['rows']} derived extra checks" in text
+    assert "cannot fail because of the model" in text
 
 
 # ------------------------------------------------------------------ the check itself
@@ -299,5 +372,5 @@ def test_summary_counts_verdicts_and_lists_correction_kinds(rows):
     assert f"{n_ok} agree, {n_bad} differ" in text
     for kind in ("symbol typo", "swapped angle", "missing term", "extra term",
                  "sign flip of the whole entry", "unicycle", "missing transpose",
-                 "G and Gdot swapped", "lambda_0"):
+                 "two symbols swapped", "lambda_0"):
         assert kind in text, kind

@@ -12,8 +12,9 @@ import dataclasses
 import math
 
 import numpy as np
-import posforce.simulation.diagram
 import pytest
+
+import posforce.simulation.diagram
 from posforce.blocks.allocation import allocation
 from posforce.blocks.ports import block, vec
 from posforce.simulation.runner import simulate
@@ -307,3 +308,170 @@ def test_loop_check_catches_force_control_leaking_into_position(monkeypatch):
     res = T.loop_choice_invariance(PAPER, horizon=2.0)
     assert not res.holds, str(res)
     assert res.measured["relative_difference"] > 3e-4
+
+
+# ------------------------------------------------------------------ any constraint (issue 10)
+PLANE = "l1 + l2*sin(q2) - 0.2"
+#: the plane 0.2 m above the floor, and l1 = 1.05 with that plane (asin(-l1/l2) is
+#: undefined there: the tip reaches the plane only because it is raised)
+PLANE_SCENARIOS = {
+    "plane 0.2 m": _scenario(constraint=(PLANE,)),
+    "plane 0.2 m, l1 = 1.05": _scenario(constraint=(PLANE,), params=dict(PAPER.params, l1=1.05)),
+}
+
+
+@pytest.mark.parametrize("name", list(PLANE_SCENARIOS))
+def test_the_off_constraint_start_is_a_stated_offset_from_the_solvers_point(name):
+    from posforce.simulation.diagram import model_for
+    from posforce.verification.report import OFF_CONSTRAINT_OFFSET, off_constraint
+
+    s = PLANE_SCENARIOS[name]
+    # the arm also starts moving: phi_dot(0) = J_w w_dot(0) != 0
+    off = off_constraint(dataclasses.replace(s, horizon=1.0,
+                                             dq0=np.array([0, 0, 0, 0, 0, 0, 0.3])))
+    model = model_for(s)
+    on = model.solve_constrained(np.zeros(7))
+    assert off.q0[6] - on[6] == pytest.approx(OFF_CONSTRAINT_OFFSET, abs=1e-12)
+    assert off.horizon == 1.0 and not off.on_constraint
+    phi0 = model.fn.tangent(off.q0, np.zeros(4), model.p)[0][0]
+    # a small violation of the plane, not the floor's 0.2 m below it
+    assert 0.0 < phi0 < 0.06
+    run = simulate(off, "nonadaptive", progress=False)
+    res = T.constraint_decay(run, off)
+    assert res.holds, str(res)
+    assert res.measured["phi0"] == pytest.approx(phi0, rel=1e-9)
+    assert res.measured["dphi0"] == pytest.approx(
+        s.params["l2"] * math.cos(run.signals["q"][0, 6]) * 0.3, rel=1e-9)
+
+
+def test_phi_dot_of_the_decay_check_comes_from_the_constraint_jacobian():
+    # phi depends on q1 as well: phi_dot = J_w w_dot has a q1 part that the paper's
+    # l2 cos(q2) dq2 does not have; compare with a central difference of phi along
+    # q_dot = T w_dot (no simulation needed: this is the rate the decay check uses)
+    from posforce.simulation.diagram import model_for
+
+    s = _scenario(constraint=("l1 + l2*sin(q2) + 0.1*sin(q1) - 0.2",))
+    model = model_for(s)
+    q = model.solve_constrained(np.array([0.3, -0.2, 0.4, 0, 0, 0.7, -0.5]))
+    dw = np.array([0.2, -0.1, 0.8, 0.3])
+    T_ = model.fn.plant(q, dw, model.p)[0]
+    h = 1e-6
+    phi = [model.fn.tangent(q + sgn * h * (T_ @ dw), np.zeros(4), model.p)[0][0]
+           for sgn in (1, -1)]
+    rate = float(T.constraint_rate(model, q, dw)[0])
+    assert rate == pytest.approx((phi[0] - phi[1]) / (2 * h), rel=1e-7)
+    paper_rate = PAPER.params["l2"] * math.cos(q[6]) * dw[3]
+    assert abs(rate - paper_rate) > 0.05  # the q1 term 0.1 cos(q1) dq1
+
+
+def test_the_Kf_sweep_runs_over_the_scenarios_horizon():
+    s = _scenario(horizon=1.5)
+    runs: dict = {}
+    result = T.force_error_sweep(s, Kf_values=(100.0,), window=0.5, runs=runs)
+    assert runs[100.0].t[-1] == pytest.approx(1.5)
+    assert result.paper_claim.measured["horizon"] == 1.5
+    assert "t = 1.5 s" in result.paper_claim.detail and "t = 20" not in result.paper_claim.detail
+    assert result.derived.holds, str(result.derived)
+
+
+@pytest.mark.parametrize("name", list(PLANE_SCENARIOS))
+def test_the_theorem_checks_hold_on_the_plane_above_the_floor(name):
+    from posforce.verification.report import run_theorems
+
+    s = dataclasses.replace(PLANE_SCENARIOS[name], horizon=1.0)
+    report = run_theorems(s)
+    claim = report["sweep"].paper_claim.name
+    bad = [str(r) for r in report["results"] if not r.holds and r.name != claim]
+    assert not bad, "\n".join(bad)
+    # the sup of lambda_max(M_L) ran over both roots of the plane's constraint
+    bound = next(r for r in report["results"] if r.name == "exponential bound")
+    assert bound.measured["ML_samples"] == 2 * 61 * 121
+
+
+def test_theorems_command_accepts_l1_1_05_on_the_plane(tmp_path, capsys):
+    from posforce.cli import main
+
+    path = tmp_path / "plane.toml"
+    path.write_text('[params]\nl1 = 1.05\n[constraint]\nphi = "l1 + l2*sin(q2) - 0.2"\n'
+                    "[simulation]\nhorizon = 1.0\n")
+    assert main(["theorems", "--scenario", str(path), "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "constraint stabilization" in out and (tmp_path / "theorems.png").exists()
+
+
+# ------------------------------------------------------------------ force relation (issue 10)
+@pytest.fixture(scope="module")
+def off_constraint_short():
+    """0.5 s from 0.05 rad off the constraint: e_w != 0 in the constrained coordinate,
+    so the feedback v of (26) is not zero."""
+    from posforce.verification.report import off_constraint
+
+    s = off_constraint(dataclasses.replace(PAPER, horizon=0.5))
+    return s, simulate(s, "nonadaptive", progress=False)
+
+
+def test_the_force_relation_check_does_not_compute_with_the_force_blocks_code(
+        off_constraint_short, monkeypatch):
+    # break every piece of the force block's own code the check could borrow: the
+    # generated force function (M1 inside Z), z_m1 and force_feedback.  The check's
+    # lambda_0, v and Z M1 do not come from them, so on the same good run it still holds.
+    from posforce.blocks import force as force_block
+    from posforce.simulation.diagram import model_for
+
+    from . import mutants
+
+    s, run = off_constraint_short
+    res = T.force_relation(run, s)
+    assert res.holds, str(res)
+    assert res.measured["max_abs_v"] > 1.0
+    fn = model_for(s).fn
+    monkeypatch.setattr(fn, "force", mutants.with_wrong_M1(fn.force, lambda M1: 7.0 * np.eye(4)))
+    monkeypatch.setattr(force_block, "z_m1", mutants.unweighted_z_m1)
+    monkeypatch.setattr(force_block, "force_feedback", lambda *a: np.zeros(1))
+    res2 = T.force_relation(run, s)
+    assert res2.holds, str(res2)
+    assert res2.measured["max_deviation_derived"] == res.measured["max_deviation_derived"]
+
+
+def _force_controller_with_wrong_inertia(model, *args, **kwargs):
+    """The force block built on a model whose link 2 is three times too heavy (its M1,
+    hence its Z M1, are wrong; the plant and the position controller are right)."""
+    from posforce.blocks.force import force_controller
+
+    return force_controller(model.with_params(m2=3.0 * model.params["m2"]), *args, **kwargs)
+
+
+def test_the_force_relation_check_sees_a_wrong_inertia_inside_the_force_blocks_Z(
+        off_constraint_short, monkeypatch):
+    s, _ = off_constraint_short
+    monkeypatch.setattr(posforce.simulation.diagram, "force_controller",
+                        _force_controller_with_wrong_inertia)
+    bad = simulate(s, "nonadaptive", progress=False)
+    res = T.force_relation(bad, s)
+    assert not res.holds, str(res)
+    assert res.measured["max_deviation_derived_rel"] > 1e-3
+
+
+def test_lambda_0_is_the_true_plants_contact_force():
+    # a plant heavier than the controllers' model: lambda_0 is what the plant itself
+    # presses on the floor under u_p, so (*) still holds sample by sample
+    s = _scenario(plant={"m2": 26.0}, horizon=0.5)
+    run = simulate(s, "nonadaptive", progress=False)
+    res = T.force_relation(run, s)
+    assert res.holds, str(res)
+
+
+def test_the_reference_of_the_force_check_matches_the_reference_block():
+    # the check's own w_d (closed form + the model's solver) is the reference block's
+    from posforce.blocks.reference import ReferenceCore
+    from posforce.simulation.diagram import model_for
+
+    model = model_for(PAPER)
+    core = ReferenceCore(model)
+    R = PAPER.reference
+    q = model.initial_state()
+    for t in (0.0, 0.7, 3.1):
+        out = core.evaluate(t, R.offset, R.amplitude, R.frequency, R.phase, np.array([10.0]))
+        wd, dwd, ddwd, q = T.desired_w(model, R, t, q)
+        for name, mine in (("w_d", wd), ("dw_d", dwd), ("ddw_d", ddwd)):
+            assert np.allclose(out[core.ports[name]], mine, rtol=1e-10, atol=1e-12), name
