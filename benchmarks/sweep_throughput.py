@@ -1,0 +1,89 @@
+"""Benchmark: a sweep of the adaptive scenario on a LocalCluster against a serial loop.
+
+The same points (the paper's adaptive scenario, 20 s each, b_hat(0) / b drawn
+uniformly in [0.45, 0.55]) are run, in one invocation, first by a serial loop in
+this process (after one warm-up run) and then by ``posforce sweep``'s Dask
+execution on a LocalCluster of worker processes (one per core by default).
+Printed: the engine that ran, points per second of each, their ratio (target
+>= 1.7 on 2 cores) and the per-task overhead of the Dask execution::
+
+    overhead per point = (workers * compute time - sum of the points' own wall times) / N
+
+where the compute time runs from the first task submitted to the last row written
+(the cluster's start and the workers' warm-up are printed apart).  Target: <= 20 ms
+a point.
+
+    python benchmarks/sweep_throughput.py [--points 40] [--horizon 20] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+
+SWEEP = """
+name = "throughput"
+scenario = "paper"
+cases = ["adaptive"]
+seed = 0
+draws = {points}
+metrics = ["peak_abs_torque", "peak_abs_e3", "final_a_hat", "rhs_evaluations", "wall_s"]
+
+[set]
+"simulation.horizon" = {horizon}
+
+[axes]
+"adaptation.a_hat0_ratio" = {{uniform = [0.45, 0.55]}}
+"""
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--points", type=int, default=40)
+    parser.add_argument("--horizon", type=float, default=20.0)
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+
+    from posforce.studies.execution import options_for, run_serially, run_sweep, warm_up
+    from posforce.studies.results import read_results
+    from posforce.studies.sweepfile import parse_sweep, sweep_points
+
+    sweep = parse_sweep(SWEEP.format(points=args.points, horizon=float(args.horizon)),
+                        "throughput.toml")
+    points = sweep_points(sweep)
+    print(f"{len(points)} points: the adaptive case, {args.horizon:g} s each")
+
+    t0 = time.perf_counter()
+    warm_up(points[0].scenario_text, points[0].label, ("adaptive",))
+    warm = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    serial_rows = run_serially(points, options_for(sweep, ["b"]))
+    serial = time.perf_counter() - t0
+    engines = sorted({r["engine"] for r in serial_rows})
+
+    with tempfile.TemporaryDirectory() as out:
+        outcome = run_sweep(sweep, out, workers=args.workers, progress=False)
+        rows = read_results(out).to_pylist()
+    own = sum(r["wall_s"] for r in rows)
+    engines_dask = sorted({r["engine"] for r in rows})
+    statuses = {s: sum(r["status"] == s for r in rows) for s in ("completed", "diverged",
+                                                                 "failed")}
+    n = len(points)
+    serial_rate = n / serial
+    dask_rate = n / outcome.compute_s
+    overhead = (outcome.workers * outcome.compute_s - own) / n
+    print(f"engine: serial {', '.join(engines)}; dask {', '.join(engines_dask)}")
+    print(f"serial loop, 1 process   : {serial:8.2f} s  {serial_rate:7.3f} points/s "
+          f"(warm-up {warm:.2f} s apart)")
+    print(f"LocalCluster, {outcome.workers} workers  : {outcome.compute_s:8.2f} s  "
+          f"{dask_rate:7.3f} points/s (with cluster start and warm-up: "
+          f"{outcome.wall_s:.2f} s)")
+    print(f"ratio                    : {dask_rate / serial_rate:8.2f}  (target >= 1.7 on 2 "
+          "cores)")
+    print(f"per-task overhead        : {1000 * overhead:8.1f} ms a point (target <= 20 ms)")
+    print(f"points: {statuses}")
+
+
+if __name__ == "__main__":
+    main()

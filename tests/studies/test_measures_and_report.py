@@ -1,0 +1,75 @@
+"""The metrics of a point, and ``posforce sweep-report`` redrawing from the Parquet file."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from posforce.cli import main
+from posforce.simulation.runner import simulate
+from posforce.simulation.scenario import parse_scenario
+from posforce.studies.execution import options_for, prepare, run_serially
+from posforce.studies.measures import measure, settle_time, steady_mask
+from posforce.studies.sweepfile import parse_sweep
+
+
+def test_settle_time_is_when_the_estimate_stays_within_one_percent():
+    t = np.linspace(0.0, 10.0, 101)
+    estimate = 1.0 + np.where(t < 4.0, 0.5, 0.005)
+    estimate[60] = 1.02  # leaves the band once more at t = 6
+    assert settle_time(t, estimate, 1.0) == pytest.approx(6.1)
+    assert math.isnan(settle_time(t, np.full_like(t, 2.0), 1.0))
+    assert settle_time(t, np.full_like(t, 1.001), 1.0) == 0.0
+
+
+def test_the_steady_window_is_the_last_window_or_the_second_half():
+    t = np.linspace(0.0, 20.0, 2001)
+    assert t[steady_mask(t, 2 * math.pi)][0] == pytest.approx(20 - 2 * math.pi, abs=0.01)
+    assert t[steady_mask(t, 100.0)][0] == pytest.approx(10.0)
+
+
+def test_the_steady_force_error_equals_the_prediction_lambda0_over_1_plus_Kf():
+    scenario = parse_scenario("[gains]\nKf = 30.0\n", "kf30.toml")
+    run = simulate(scenario, "nonadaptive", progress=False)
+    m = measure(run, scenario, ("predicted_e_lambda",), 2 * math.pi)
+    assert m["predicted_e_lambda"] == pytest.approx(m["steady_mean_e_lambda"], rel=1e-3)
+    # the prediction is not a restatement of the measured error: K_f enters it
+    assert abs(m["steady_mean_e_lambda"]) > 0.1
+    assert m["peak_abs_torque"] == pytest.approx(float(np.max(np.abs(run.signals["u"]))))
+
+
+SMALL = """
+name = "small"
+cases = ["nonadaptive", "adaptive"]
+metrics = ["peak_abs_e3", "final_a_hat", "a_hat_settle_time", "rhs_evaluations"]
+[set]
+"simulation.horizon" = 0.5
+"simulation.segments" = 1
+[axes]
+"gains.Kf" = [10.0, 100.0]
+"""
+
+
+def test_sweep_report_redraws_the_figures_from_the_parquet_file(tmp_path, capsys):
+    sweep = parse_sweep(SMALL, "small.toml")
+    points, store, unknowns = prepare(sweep, tmp_path, resume=False)
+    for point, row in zip(points, run_serially(points, options_for(sweep, unknowns)),
+                          strict=True):
+        row.update(point=point.index, point_id=point.point_id, case=point.case, draw=0,
+                   seed=0, sweep_run="test", plant_mismatch=0.0,
+                   **{"gains.Kf": point.values["gains.Kf"]})
+        assert store.add(row)
+        assert not store.add(row)  # never a point twice
+    table = pq.read_table(tmp_path / "results.parquet").to_pandas()
+    assert len(table) == 4 and set(table["status"]) == {"completed"}
+    adaptive = table[table["case"] == "adaptive"]
+    assert np.all(np.isfinite(adaptive["final_b_hat"]))
+    assert np.all(np.isnan(table[table["case"] == "nonadaptive"]["final_b_hat"]))
+    assert main(["sweep-report", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "4 points" in out and "4 completed" in out
+    for name in ("peak_abs_e3", "final_b_hat", "settle_b_hat", "rhs_evaluations"):
+        assert (tmp_path / f"{name}.png").stat().st_size > 5000
