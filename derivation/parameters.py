@@ -18,7 +18,7 @@ PARAM_NAMES: tuple[str, ...] = ("m1", "m2", "mc", "Ic", "l1", "l2", "l", "r", "d
 LUMPED_NAMES: tuple[str, ...] = ("a", "b")
 VECTOR_NAMES: tuple[str, ...] = PARAM_NAMES + LUMPED_NAMES
 
-#: the paper's values (section 5) and CONVENTIONS.md's defaults (e, Ic)
+#: the paper's values (section 5) and the project's defaults (e, Ic; docs/conventions.md)
 DEFAULT_PARAMS: dict[str, float] = {
     "m1": 20.0, "m2": 20.0, "mc": 50.0, "Ic": 3.0, "l1": 0.9, "l2": 1.0,
     "l": 0.3, "r": 1.5, "d": 0.1, "e": 0.2, "g": 9.81,

@@ -7,8 +7,10 @@ from collections.abc import Sequence
 
 import sympy as sp
 
+from ..errors import ModelError
 
-class NotLinearError(ValueError):
+
+class NotLinearError(ModelError):
     """The expression is not affine in the requested unknown parameters."""
 
 

@@ -1,6 +1,6 @@
 """The robot of the paper's Figure 1, as data.
 
-This is the only module that knows the geometry (``shared/CONVENTIONS.md``):
+This is the only module that knows the geometry (``docs/conventions.md``):
 a unicycle platform with two massless wheels carrying an RR arm.  Everything
 else in :mod:`derivation` is generic and works from the :class:`RobotSpec`
 returned by :func:`paper_robot`.
@@ -123,7 +123,7 @@ def drawing_points() -> dict[str, sp.Matrix]:
 
 
 def paper_robot(auxiliary: str = "paper") -> RobotSpec:
-    """The mobile manipulator of Fig. 1 as read in ``CONVENTIONS.md``.
+    """The mobile manipulator of Fig. 1 as described in ``docs/conventions.md``.
 
     Parameters
     ----------

@@ -3,10 +3,13 @@
     posforce verify   [--json]
     posforce simulate [--case nonadaptive|adaptive|both] [--scenario FILE] [--json]
                       [--out DIR] [--force] [--spawn] [--connect [URL]] [--no-record]
-                      [--no-figures] [--loop exact|sensor]
-    posforce theorems [--scenario FILE] [--out DIR] [--json]
+                      [--no-figures] [--loop exact|sensor] [--engine compiled|python]
+    posforce theorems [--scenario FILE] [--out DIR] [--json] [--engine compiled|python]
     posforce inspect  FILE.rrd [--json]
     posforce snapshot FILE.rrd --time T -o FILE.png
+    posforce sweep    FILE|STUDY [--out DIR] [--scheduler ADDRESS] [--workers N]
+                      [--resume] [--record] [--no-figures]
+    posforce sweep-report DIR
 
 Bad input gets one line on stderr and exit status 2; a run stopped by Ctrl-C
 exits 130 and one that fails midway exits 1, both keeping what they recorded.
@@ -17,7 +20,6 @@ POSFORCE_DEBUG=1 for the traceback of a PosforceError too.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -58,48 +60,121 @@ def _load_scenario(path: str | None):
     return load_scenario(path)
 
 
-def cmd_simulate(args) -> int:
-    scenario = _load_scenario(args.scenario)
-    if args.loop:
-        scenario.force_loop = args.loop
-    cases = ("nonadaptive", "adaptive") if args.case == "both" else (args.case,)
-    out = Path(args.out) if args.out else Path("logs")
+def _make_out(out: Path) -> None:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:  # e.g. --out names an existing file: bad input, not a failure
         raise UsageError(f"--out {out}: cannot create the directory "
                          f"({exc.strerror or type(exc).__name__})") from None
 
+
+def _drop_if_empty(out: Path, created: bool) -> None:
+    """Remove the output directory this command created if a failed run left it empty."""
+    if created:
+        try:
+            out.rmdir()
+        except OSError:  # not empty (or gone): leave it
+            pass
+
+
+def _preflight(scenario, cases, label: str) -> None:
+    """Check everything that can fail before a recording opens (ScenarioError: exit 2).
+
+    The file's values were checked when it was read (keys, values, the constraint,
+    the unknowns' regressor, the limits on horizon, samples and memory); here the
+    scenario as the command changed it is checked again against the limits, and each
+    case's model, diagram and evaluation schedule are built (the model derived, or
+    loaded from the cache), so that a run which fails before its first sample leaves
+    no file behind.
+    """
+    from .simulation.diagram import build_diagram
+    from .simulation.evaluate import CompiledDiagram
+    from .simulation.scenario import check_limits
+
+    check_limits(scenario, label)
+    for case in cases:
+        try:
+            CompiledDiagram(build_diagram(scenario, case).system)
+        except PosforceError as exc:
+            if str(exc).startswith("scenario "):
+                raise
+            raise type(exc)(f"scenario {label}: {case} case: {exc}") from None
+        except ValueError as exc:  # e.g. numeric_model's check of the parameters
+            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            from .errors import ScenarioError
+
+            raise ScenarioError(f"scenario {label}: {case} case: {first}") from None
+
+
+def cmd_simulate(args) -> int:
+    scenario = _load_scenario(args.scenario)
+    if args.loop:
+        scenario.force_loop = args.loop
+    if args.engine:
+        scenario.engine = args.engine
+    cases = ("nonadaptive", "adaptive") if args.case == "both" else (args.case,)
+    label = args.scenario or "paper.toml"
+    _preflight(scenario, cases, label)
+    out = Path(args.out) if args.out else Path("logs")
+    created = not out.exists()
+    _make_out(out)
+
+    from .recording.writer import free_suffix, with_suffix
+    from .report.figures import figure_paths
     from .report.summary import format_summary
-    from .simulation.runner import simulate
+
+    # one suffix for all of this run's files: a rerun without --force neither
+    # overwrites the previous run's figures nor names its recordings apart from them
+    planned = [] if args.no_record else [out / f"{case}.rrd" for case in cases]
+    if not args.no_figures:
+        planned += figure_paths(out, "", adaptive="adaptive" in cases)
+    tag = free_suffix(planned, force=args.force)
+    if tag:
+        existing = next(p for p in planned if p.exists())
+        figures = "" if args.no_figures or args.no_record else f" and its figures *{tag}.png"
+        print(f"{existing} exists: writing this run as {with_suffix(planned[0], tag)}{figures} "
+              "(use --force to overwrite)", file=sys.stderr)
 
     runs = {}
+    recorders: list = []
     code = 0
-    for case in cases:
-        recorder = None
-        if not args.no_record:
-            from .recording.schema import static_metadata
-            from .recording.writer import open_recording
+    try:
+        for case in cases:
+            run, recorder = _simulate_case(args, scenario, case, out / f"{case}{tag}.rrd",
+                                           recorders)
+            if recorder is not None and recorder.kept:
+                run.summary["recording"] = str(recorder.path)
+            runs[case] = run
+            if run.status != "completed":
+                if recorder is None:
+                    where = f"; computed up to t = {run.t[-1]:.2f} s" if run.t.size else ""
+                elif recorder.kept and run.t.size:
+                    where = f"; recorded up to t = {run.t[-1]:.2f} s in {recorder.path}"
+                else:
+                    where = "; nothing recorded"
+                print(f"posforce simulate: {case}: {run.message}{where}", file=sys.stderr)
+                code = EXIT_INTERRUPTED if run.status == "interrupted" else EXIT_FAILED
+                break
+        summaries = {case: run.summary for case, run in runs.items()}
+        if code == 0 and not args.no_figures:
+            from .report.figures import paper_figures
 
-            recorder = open_recording(out / f"{case}.rrd", case, static_metadata(scenario, case),
-                                      spawn=args.spawn, connect=args.connect, force=args.force)
-        run = simulate(scenario, case, recorder=recorder, progress=None if not args.json else False)
-        if recorder is not None:
-            run.summary["recording"] = str(recorder.path)
-        runs[case] = run
-        if run.status != "completed":
-            where = f"; recorded up to t = {run.t[-1]:.2f} s" if run.t.size else ""
-            saved = f" in {recorder.path}" if recorder is not None else ""
-            print(f"posforce simulate: {case}: {run.message}{where}{saved}", file=sys.stderr)
-            code = EXIT_INTERRUPTED if run.status == "interrupted" else EXIT_FAILED
-            break
-    summaries = {case: run.summary for case, run in runs.items()}
-    if code == 0 and not args.no_figures:
-        from .report.figures import paper_figures
-
-        paths = paper_figures(runs, out)
-        for s in summaries.values():
-            s["figures"] = [str(p) for p in paths]
+            paths = paper_figures(runs, out, suffix=tag)
+            for s in summaries.values():
+                s["figures"] = [str(p) for p in paths]
+    except (KeyboardInterrupt, SystemError) as exc:
+        # outside the integration (which stops by itself and reports above): during
+        # imports, the model load, the recording's set-up, the figures
+        if not _interrupt(exc):
+            raise
+        _ignore_sigint()
+        kept = [str(r.path) for r in recorders if r.kept]
+        saved = f"; kept {', '.join(kept)}" if kept else ""
+        print(f"posforce simulate: interrupted{saved}", file=sys.stderr)
+        _drop_if_empty(out, created)
+        return EXIT_INTERRUPTED
+    if code:
+        _drop_if_empty(out, created)
     if args.json:
         print(json.dumps(summaries, indent=1, default=float))
     else:
@@ -110,17 +185,40 @@ def cmd_simulate(args) -> int:
     return code
 
 
+def _simulate_case(args, scenario, case: str, path: Path, recorders: list):
+    """One case, recorded to ``path`` unless --no-record; returns (run, recorder or None).
+
+    The recorder is appended to ``recorders`` as soon as it exists and closed whatever
+    happens (a recording closed before its first sample leaves no file).
+    """
+    from .simulation.runner import simulate
+
+    recorder = None
+    try:
+        if not args.no_record:
+            from .recording.schema import static_metadata
+            from .recording.writer import open_recording
+
+            recorder = open_recording(path, case, static_metadata(scenario, case),
+                                      spawn=args.spawn, connect=args.connect, force=args.force)
+            recorders.append(recorder)
+        run = simulate(scenario, case, recorder=recorder,
+                       progress=None if not args.json else False)
+    finally:
+        if recorder is not None:
+            recorder.close()
+    return run, recorder
+
+
 # ------------------------------------------------------------------ theorems
 def cmd_theorems(args) -> int:
     from .verification.report import run_theorems, theorem_figure
 
     scenario = _load_scenario(args.scenario)
+    if args.engine:
+        scenario.engine = args.engine
     out = Path(args.out) if args.out else Path("logs")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"--out {out}: cannot create the directory "
-                         f"({exc.strerror or type(exc).__name__})") from None
+    _make_out(out)
     report = run_theorems(scenario)
     path = theorem_figure(report, scenario, out / "theorems.png")
     results = report["results"]
@@ -151,23 +249,85 @@ def cmd_inspect(args) -> int:
 
 
 def cmd_snapshot(args) -> int:
-    from .recording.snapshot import snapshot
+    from .recording.snapshot import snapshot, time_problem
 
     if not Path(args.file).exists():
         raise UsageError(f"no such recording: {args.file}")
+    problem = time_problem(args.file, args.time)
+    if problem is not None:  # before a viewer is started: bad input, exit 2
+        raise UsageError(f"--time {args.time:g}: {args.file}: {problem}")
     path = snapshot(args.file, args.time, args.output)
     print(f"wrote {path}")
     return 0
 
 
+# ------------------------------------------------------------------ sweep
+def cmd_sweep(args) -> int:
+    from .studies.execution import run_sweep
+    from .studies.sweepfile import load_sweep
+
+    sweep = load_sweep(args.file)  # ScenarioError (exit 2) before anything is created
+    out = Path(args.out) if args.out else Path("logs") / "sweeps" / sweep.name
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers {args.workers}: expected at least 1")
+    outcome = run_sweep(sweep, out, scheduler=args.scheduler, workers=args.workers,
+                        resume=args.resume, record=args.record)
+    c = outcome.counts
+    print(f"sweep {sweep.name}: {outcome.total} points ({outcome.ran} run now on "
+          f"{outcome.workers} workers, {outcome.skipped} already done): "
+          f"{c.get('completed', 0)} completed, {c.get('diverged', 0)} diverged, "
+          f"{c.get('failed', 0)} failed; {outcome.path}")
+    if not args.no_figures:
+        _sweep_figures(out, sweep)
+    if c.get("failed", 0):
+        print(f"posforce sweep: {c['failed']} points failed (status and reason in "
+              f"{outcome.path})", file=sys.stderr)
+        return EXIT_FAILED
+    return 0
+
+
+def _sweep_figures(out: Path, sweep) -> None:
+    from .studies.plots import sweep_figures
+    from .studies.results import read_results
+
+    paths = sweep_figures(read_results(out).to_pandas(), sweep, out)
+    if paths:
+        print("figures: " + ", ".join(str(p) for p in paths))
+
+
+def cmd_sweep_report(args) -> int:
+    from .studies.results import read_results
+    from .studies.sweepfile import load_sweep
+
+    out = Path(args.dir)
+    if not (out / "sweep.toml").exists():
+        raise UsageError(f"{out}: not a sweep directory (no sweep.toml)")
+    sweep = load_sweep(out / "sweep.toml")
+    table = read_results(out)
+    counts = table.to_pandas()["status"].value_counts().to_dict()
+    print(f"sweep {sweep.name}: {table.num_rows} points in {out / 'results.parquet'}: "
+          + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())))
+    _sweep_figures(out, sweep)
+    return 0
+
+
 # ------------------------------------------------------------------ main
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, exit 2 (argparse's default prints usage)
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
-        raise SystemExit(EXIT_BAD_INPUT)
+def _parser_class():
+    """argparse's parser with one-line errors (argparse is imported here, inside main's
+    handling of Ctrl-C, so that importing this module stays a matter of microseconds)."""
+    import argparse
+
+    class _Parser(argparse.ArgumentParser):
+        def error(self, message: str):  # one line, exit 2 (argparse's default prints usage)
+            print(f"{self.prog}: error: {message}", file=sys.stderr)
+            raise SystemExit(EXIT_BAD_INPUT)
+
+    return _Parser
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser():
+    """The ``argparse.ArgumentParser`` of the ``posforce`` command."""
+    _Parser = _parser_class()
     parser = _Parser(prog="posforce", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     p = sub.add_parser("verify", help="check the model's identities and the paper's print")
@@ -188,6 +348,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-record", action="store_true", help="do not write .rrd recordings")
     p.add_argument("--no-figures", action="store_true", help="do not write the PNG figures")
     p.add_argument("--loop", choices=("exact", "sensor"), help="override the force loop option")
+    p.add_argument("--engine", choices=("compiled", "python"),
+                   help="override [simulation] engine (default compiled)")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("theorems", help="check the paper's theorems along trajectories")
@@ -195,6 +357,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="scenario TOML (default: the packaged paper.toml)")
     p.add_argument("--out", metavar="DIR", help="directory of theorems.png (default logs/)")
     p.add_argument("--json", action="store_true", help="the results as JSON")
+    p.add_argument("--engine", choices=("compiled", "python"),
+                   help="override [simulation] engine (default compiled)")
     p.set_defaults(func=cmd_theorems)
 
     p = sub.add_parser("inspect", help="read a recording back, check it, print its summary")
@@ -207,22 +371,87 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time", type=float, default=10.0, help="sim_time to show [s]")
     p.add_argument("-o", "--output", required=True, metavar="FILE.png")
     p.set_defaults(func=cmd_snapshot)
+
+    p = sub.add_parser("sweep", help="run a sweep file's points on Dask, results in Parquet")
+    p.add_argument("file", metavar="FILE",
+                   help="sweep TOML, or a packaged study: kf, adaptive_startup, mismatch")
+    p.add_argument("--out", metavar="DIR", help="results directory (default logs/sweeps/NAME)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a running Dask scheduler (default: a LocalCluster, one worker a core)")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="LocalCluster worker processes (default: one per core)")
+    p.add_argument("--resume", action="store_true", help="run only the points not yet in DIR")
+    p.add_argument("--record", action="store_true", help="one .rrd per point in DIR/runs/")
+    p.add_argument("--no-figures", action="store_true", help="do not draw the PNG figures")
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("sweep-report", help="redraw a sweep's figures from its Parquet file")
+    p.add_argument("dir", metavar="DIR")
+    p.set_defaults(func=cmd_sweep_report)
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def _interrupt(exc: BaseException) -> bool:
+    """Whether ``exc`` is a Ctrl-C: a KeyboardInterrupt, or the SystemError a compiled
+    (numba) function raises when the KeyboardInterrupt arrives while it runs."""
+    seen = 0
+    while exc is not None and seen < 8:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        if not isinstance(exc, SystemError):
+            return False
+        exc, seen = exc.__cause__ or exc.__context__, seen + 1
+    return False
+
+
+def _ignore_sigint() -> None:
+    """After a Ctrl-C: ignore a second one while the process reports it and exits, and
+    make sure the exit status is 130.
+
+    CPython ends a process with SIGINT (status -2, not 130) when a KeyboardInterrupt
+    once left code that an extension module ran through ``PyRun_*`` (some do, while
+    they are imported), even if the interrupt was caught later; the next statement run
+    through the same API clears that flag, so an empty one is run.
+    """
+    import signal
+
     try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread
+        pass
+    try:
+        import ctypes
+
+        ctypes.pythonapi.PyRun_SimpleString(b"pass")
+    except (ImportError, AttributeError, OSError):  # no ctypes: the status may be -2
+        pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The ``posforce`` command; returns its exit status.
+
+    Ctrl-C at any moment (while modules load, the model is derived or loaded, a
+    recording is set up, the run integrates, figures are drawn, a snapshot is
+    taken) exits 130 with one line on stderr and no traceback; what was computed
+    and recorded stays readable.
+    """
+    command = None
+    try:
+        args = build_parser().parse_args(argv)
+        command = args.command
         return args.func(args)
     except PosforceError as exc:
         if os.environ.get("POSFORCE_DEBUG"):
             raise
         kind = "error: " if exc.exit_code == EXIT_BAD_INPUT else ""
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        print(f"posforce {args.command}: {kind}{first}", file=sys.stderr)
+        print(f"posforce {command}: {kind}{first}", file=sys.stderr)
         return exc.exit_code
-    except KeyboardInterrupt:
-        print(f"posforce {args.command}: interrupted", file=sys.stderr)
+    except (KeyboardInterrupt, SystemError) as exc:
+        if not _interrupt(exc):
+            raise
+        _ignore_sigint()
+        print(f"posforce{' ' + command if command else ''}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except BrokenPipeError:  # e.g. `posforce inspect F --json | head`
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

@@ -104,6 +104,26 @@ def read_raw(path: str | Path) -> tuple[dict[str, tuple[np.ndarray, list]], dict
     return out, static
 
 
+def time_span(path: str | Path) -> tuple[float, float] | None:
+    """The first and last ``sim_time`` of a recording [s], or None when it has no samples.
+
+    Raises :class:`RecordingError` for a missing or unreadable file.
+    """
+    lo, hi = None, None
+    for chunk in _read_chunks(Path(path)):
+        if chunk.is_static:
+            continue
+        rb = chunk.to_record_batch()
+        if TIMELINE not in rb.schema.names or rb.num_rows == 0:
+            continue
+        times = rb.column(TIMELINE).cast("int64").to_numpy()
+        lo = int(times.min()) if lo is None else min(lo, int(times.min()))
+        hi = int(times.max()) if hi is None else max(hi, int(times.max()))
+    if lo is None:
+        return None
+    return lo * 1e-9, hi * 1e-9
+
+
 def _text(static: dict[str, dict], entity: str) -> str | None:
     comp = static.get(entity, {}).get("TextDocument:text")
     if comp is None:
@@ -292,8 +312,13 @@ def inspect_main(path: str | Path, as_json: bool = False) -> int:
         computed = summarize(t, signals)
         # the recorded end-of-run data may repeat the summary: recompute those rows
         # from the recorded signals, append the rest as recorded
-        extra = {k: v for k, v in (static.get("extra") or {}).items() if k not in computed}
+        recorded = static.get("extra") or {}
+        extra = {k: v for k, v in recorded.items() if k not in computed}
         summary = summarize(t, signals, extra)
+        # the run took its peaks over every solver step (its dense output), which the
+        # recorded grid does not hold: the recorded peaks are kept
+        summary.update({k: v for k, v in recorded.items()
+                        if k.startswith(("peak_", "min_", "max_"))})
     if as_json:
         doc = {
             "path": str(path),

@@ -241,13 +241,16 @@ def static_metadata(scenario, case: str) -> dict:
     return {
         "case": case,
         "params": d.get("params", {}),
+        # the true plant's parameters where they differ from the controllers' [params]
+        "plant": d.get("plant", {}),
         "gains": d.get("gains", {}),
         "unknowns": list(scenario.unknowns) if case == "adaptive" else [],
         "scenario_text": scenario.source_text,
         "scenario": d,
         "versions": package_versions(),
-        "r": float(scenario.params["r"]),
-        "l": float(scenario.params["l"]),
+        # the drawn geometry is the true plant's
+        "r": float(scenario.plant.get("r", scenario.params["r"])),
+        "l": float(scenario.plant.get("l", scenario.params["l"])),
         "desired_path": desired_path(scenario),
     }
 

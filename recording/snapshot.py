@@ -12,6 +12,7 @@ rasterizer lavapipe (Debian: ``apt-get install mesa-vulkan-drivers``; see
 from __future__ import annotations
 
 import glob
+import math
 import os
 import shutil
 import signal
@@ -42,6 +43,24 @@ _RENDERER_FAILURES = (
     "failed to create wgpu adapter",
     "failed to initialize graphics",
 )
+
+
+def time_problem(rrd_path: str | os.PathLike, time_s: float) -> str | None:
+    """Why ``time_s`` cannot be shown from this recording (outside its span), or None."""
+    from ..errors import RecordingError
+    from .reader import time_span
+
+    try:
+        span = time_span(rrd_path)
+    except RecordingError as exc:
+        return str(exc).split(": ", 1)[-1]
+    if span is None:
+        return f"holds no {TIMELINE} samples"
+    lo, hi = span
+    t = float(time_s)
+    if not math.isfinite(t) or t < lo - 1e-9 or t > hi + 1e-9:
+        return f"time {t:g} s is outside the recording's {TIMELINE} range [{lo:g}, {hi:g}] s"
+    return None
 
 
 def vulkan_icds() -> list[str]:
@@ -182,12 +201,12 @@ def snapshot(
     height: int = 900,
     timeout: float = 60.0,
 ) -> Path:
-    """Render ``rrd_path`` at ``sim_time = time_s`` (clamped to the recorded span) to ``out_png``.
+    """Render ``rrd_path`` at ``sim_time = time_s`` to ``out_png``.
 
     Uses the blueprint stored in the file.  Raises :class:`RendererUnavailable` (one
     line, saying to install mesa-vulkan-drivers) when there is no Vulkan renderer and
-    :class:`SnapshotError` for other failures (missing file, viewer did not start...).
-    Returns the PNG's path.
+    :class:`SnapshotError` for other failures (missing file, a time outside the
+    recorded span, viewer did not start...).  Returns the PNG's path.
     """
     from rerun.experimental import ViewerClient
 
@@ -195,6 +214,9 @@ def snapshot(
     out = Path(out_png)
     if not rrd.is_file():
         raise SnapshotError(f"{rrd_path}: no such file")
+    problem = time_problem(rrd, time_s)
+    if problem is not None:
+        raise SnapshotError(f"{rrd_path}: {problem}")
     problem = renderer_problem()
     if problem is not None:
         cls = RendererUnavailable if "Vulkan" in problem else SnapshotError

@@ -4,10 +4,13 @@ A run is recorded segment by segment (see :mod:`posforce.simulation.metrics` for
 :class:`Recorder` writes each segment with ``send_columns`` on the timeline
 ``sim_time`` (a duration, seconds) and flushes the file after every segment, so a
 run stopped midway (Ctrl-C included) leaves a readable file up to its last
-completed segment (a Ctrl-C during a segment takes effect once the segment is
-written).  :func:`posforce.recording.reader.read_recording` reads it back.  With ``connect``
-(or ``spawn``) the same data also streams to a Rerun viewer; a viewer that is not
-there, or goes away, costs one line on stderr and the file is written regardless.
+completed segment (a Ctrl-C during a segment, or while the recording is set up or
+closed, takes effect once that is done).  The file (and the stream to a viewer) is
+created with the first sample, the static data first: a run closed before its first
+sample leaves no file.  :func:`posforce.recording.reader.read_recording` reads it
+back.  With ``connect`` (or ``spawn``) the same data also streams to a Rerun viewer;
+a viewer that is not there, or goes away, costs one line on stderr and the file is
+written regardless.
 
 The entity paths are listed in :mod:`posforce.recording.schema`.
 """
@@ -86,6 +89,28 @@ def free_path(path: str | os.PathLike, force: bool = False) -> Path:
         if not candidate.exists():
             return candidate
         k += 1
+
+
+def free_suffix(paths, force: bool = False) -> str:
+    """The suffix ``""``, ``"-1"``, ``"-2"``... that no file of a run's outputs has yet.
+
+    One suffix for all of a run's files (its recordings and its figures), so that a
+    rerun without ``force`` neither overwrites the previous run's figures nor gives
+    its recordings names that do not match its figures.
+    """
+    paths = [Path(p) for p in paths]
+    if force or not any(p.exists() for p in paths):
+        return ""
+    k = 1
+    while any(with_suffix(p, f"-{k}").exists() for p in paths):
+        k += 1
+    return f"-{k}"
+
+
+def with_suffix(path: str | os.PathLike, suffix: str) -> Path:
+    """``dir/stem.ext`` as ``dir/stem<suffix>.ext``."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}{suffix}{path.suffix}")
 
 
 # ----------------------------------------------------------------------- streaming
@@ -202,19 +227,58 @@ class Recorder:
         self._warned_ahat = False
         self._viewer_lost = False
 
+        self.rec: rr.RecordingStream | None = None
+        self._created = False
+        try:
+            # a Ctrl-C arriving while the stream and its sinks are set up takes effect
+            # once they are consistent (a RecordingStream interrupted inside its
+            # constructor has no ``inner`` and fails again when collected); what was set
+            # up is then taken down and the file removed
+            with _sigint_deferred():
+                self._open(case, params, spawn, connect)
+        except BaseException:
+            self._discard()
+            raise
+
+    def _open(self, case: str, params: Mapping, spawn: bool, connect) -> None:
+        """The stream, with its static data held in memory until the first sample."""
         self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
         height = max(2 * self.r, float(params.get("l1", 0.9)) + float(params.get("l2", 1.0)))
         self.blueprint = build_blueprint(self.unknowns, self.static.get("desired_path"), height)
-        sinks = [rr.FileSink(str(self.path))]
-        url = self._viewer_sink(spawn, connect)
-        if url is not None:
-            sinks.append(rr.GrpcSink(url))
-            self.streaming_url = url
-        self.rec.set_sinks(*sinks, default_blueprint=self.blueprint)
+        self.streaming_url = self._viewer_sink(spawn, connect)
         self.rec.send_recording_name(f"posforce {case}")
         self._log_static()
         self.world.log_static(self.rec, self.static.get("desired_path"))
-        self._flush()
+
+    def _attach(self) -> None:
+        """Create the file (and the viewer's stream) on the first sample.
+
+        A new stream keeps what is logged in memory until it has sinks; setting them
+        sends the static data first, so the file is complete from its first sample
+        on, and a run that stops before it has any sample leaves no file at all.
+        """
+        sinks = [rr.FileSink(str(self.path))]
+        self._created = True
+        if self.streaming_url is not None:
+            sinks.append(rr.GrpcSink(self.streaming_url))
+        self.rec.set_sinks(*sinks, default_blueprint=self.blueprint)
+
+    def _discard(self) -> None:
+        """Take down a stream whose set-up did not complete, and remove its file."""
+        self._closed = True
+        rec = self.rec
+        if rec is not None:
+            try:
+                rec.disconnect()
+            except Exception:  # best effort: the set-up already failed
+                pass
+        if self._created:
+            self.path.unlink(missing_ok=True)
+
+    @property
+    def kept(self) -> bool:
+        """Whether the run left a file: a run closed before its first sample leaves none."""
+        return self._created and self.path.exists()
 
     def _flush(self, timeout_sec: float = 1e38) -> None:
         """Flush to the file; a viewer that goes away costs one notice, not the run.
@@ -316,6 +380,8 @@ class Recorder:
         sig = {k: _as_2d(k, v, n) for k, v in signals.items() if v is not None and k in _RECORDED}
         # a Ctrl-C arriving while the segment is sent takes effect once it is on disk
         with _sigint_deferred():
+            if not self._created:
+                self._attach()
             self._send(t, sig)
         self._t_last = float(t[-1])
         self.segments += 1
@@ -372,15 +438,22 @@ class Recorder:
         return self.path
 
     def close(self) -> None:
-        """Flush and close the sinks (without end-of-run data if ``finish`` was not called)."""
+        """Flush and close the sinks (without end-of-run data if ``finish`` was not called).
+
+        A recording closed before its first sample (a run that failed or was stopped
+        before it computed anything) holds nothing worth keeping: its file is removed,
+        so that it does not push the next run onto a new name.
+        """
         if self._closed:
             return
         self._closed = True
-        try:
-            self._flush(timeout_sec=10.0)
-        except Exception as exc:  # a stuck viewer must not lose the file
-            self.notify(f"flushing the recording failed ({str(exc).splitlines()[0]})")
-        self.rec.disconnect()
+        with _sigint_deferred():
+            if self._created:
+                try:
+                    self._flush(timeout_sec=10.0)
+                except Exception as exc:  # a stuck viewer must not lose the file
+                    self.notify(f"flushing the recording failed ({str(exc).splitlines()[0]})")
+            self.rec.disconnect()
 
     def __enter__(self) -> Recorder:
         return self
@@ -398,7 +471,9 @@ def open_recording(
     force: bool = False,
     **options,
 ) -> Recorder:
-    """Create the ``.rrd`` file (a new name if it exists and not ``force``) and log the static data.
+    """A recorder of one run to ``path`` (a new name if it exists and not ``force``).
+
+    The static data is logged at once and written, with the file, on the first sample.
 
     ``spawn`` starts a viewer (port 9876) and streams to it too; ``connect`` (URL,
     ``host:port`` or port) streams to a running viewer, after checking that something

@@ -1,10 +1,34 @@
-"""Paper-style figures (Figs. 2-5 of section 5.4) from the runs of both cases."""
+"""Paper-style figures (Figs. 2-5 of section 5.4) from the runs of both cases.
+
+The files are ``fig2_platform_path<suffix>.png`` ... ``fig5_parameter_estimate<suffix>.png``;
+``posforce simulate`` gives them the suffix of the run's recordings (``-1``, ``-2``...
+when an earlier run's files are there), so a rerun never overwrites an earlier run's
+figures while it gives the recordings new names.  Each figure is written to a
+temporary file and renamed, so an interrupted run leaves no half-written PNG.
+"""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
+
+#: the figures' file names, without the run's suffix; Fig. 5 only with an adaptive run
+FIGURE_STEMS = ("fig2_platform_path", "fig3_platform_errors",
+                "fig4_joint_and_force_errors", "fig5_parameter_estimate")
+
+#: the unit of each parameter an adaptive run may estimate (derivation.parameters)
+PARAMETER_UNITS = {
+    "m1": "kg", "m2": "kg", "mc": "kg", "Ic": "kg m$^2$", "l1": "m", "l2": "m", "l": "m",
+    "r": "m", "d": "m", "e": "m", "g": "m/s$^2$", "a": "kg m", "b": "kg m$^2$",
+}
+
+
+def figure_paths(out: Path, suffix: str = "", adaptive: bool = True) -> list[Path]:
+    """The files :func:`paper_figures` writes into ``out`` (Fig. 5 only if ``adaptive``)."""
+    stems = FIGURE_STEMS if adaptive else FIGURE_STEMS[:3]
+    return [Path(out) / f"{stem}{suffix}.png" for stem in stems]
 
 CASE_STYLE = {
     "nonadaptive": {"color": "tab:blue", "ls": "-", "label": "nonadaptive"},
@@ -31,16 +55,26 @@ def _finish(fig, axes, plt, path: Path, xlabel: str | None = "time t [s]",
     if xlabel:
         axes[-1].set_xlabel(xlabel)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, plt, path)
     return path
+
+
+def _save(fig, plt, path: Path) -> None:
+    """Save to a temporary file, then rename: never a half-written PNG under ``path``."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        fig.savefig(tmp, dpi=120, format="png")
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        tmp.unlink(missing_ok=True)
 
 
 def _style(case: str) -> dict:
     return CASE_STYLE.get(case, {"color": "k", "ls": "-", "label": case})
 
 
-def figure_path(runs: dict, out: Path, plt) -> Path:
+def figure_path(runs: dict, out: Path, plt, suffix: str = "") -> Path:
     """Fig. 2: the guidance point's path against the desired one in the xy plane."""
     fig, ax = plt.subplots(figsize=(6.4, 6.0))
     first = next(iter(runs.values()))
@@ -55,11 +89,11 @@ def figure_path(runs: dict, out: Path, plt) -> Path:
     ax.set_ylabel(r"$\xi_{1,y}$ = y + e sin$\theta$  [m]")
     ax.set_title("Fig. 2: trajectory tracking of the mobile platform (guidance point)")
     ax.set_aspect("equal", adjustable="datalim")
-    return _finish(fig, ax, plt, out / "fig2_platform_path.png", xlabel=None,
+    return _finish(fig, ax, plt, out / f"fig2_platform_path{suffix}.png", xlabel=None,
                    legend_loc="lower left")
 
 
-def figure_platform_errors(runs: dict, out: Path, plt) -> Path:
+def figure_platform_errors(runs: dict, out: Path, plt, suffix: str = "") -> Path:
     """Fig. 3: platform tracking errors e1, e2."""
     fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.5), sharex=True)
     for i, ax in enumerate(axes):
@@ -69,10 +103,10 @@ def figure_platform_errors(runs: dict, out: Path, plt) -> Path:
                     label=st["label"])
         ax.set_ylabel(f"$e_{i + 1} = \\zeta_{i + 1} - \\zeta_{{{i + 1}d}}$  [m]")
     axes[0].set_title("Fig. 3: tracking errors of the platform")
-    return _finish(fig, axes, plt, out / "fig3_platform_errors.png")
+    return _finish(fig, axes, plt, out / f"fig3_platform_errors{suffix}.png")
 
 
-def figure_arm_and_force(runs: dict, out: Path, plt) -> Path:
+def figure_arm_and_force(runs: dict, out: Path, plt, suffix: str = "") -> Path:
     """Fig. 4: e3 (joint q1) and the force error e_lambda."""
     fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.5), sharex=True)
     for case, run in runs.items():
@@ -93,46 +127,60 @@ def figure_arm_and_force(runs: dict, out: Path, plt) -> Path:
         pad = max(0.5, 0.5 * (hi - lo))
         axes[2].set_ylim(lo - pad, hi + pad)
     axes[0].set_title("Fig. 4: tracking error of the unconstrained joint and force error")
-    return _finish(fig, axes, plt, out / "fig4_joint_and_force_errors.png")
+    return _finish(fig, axes, plt, out / f"fig4_joint_and_force_errors{suffix}.png")
 
 
-def figure_estimate(runs: dict, out: Path, plt) -> Path | None:
-    """Fig. 5: the parameter estimate(s) in time (adaptive case): first second and whole run."""
+def figure_estimate(runs: dict, out: Path, plt, suffix: str = "") -> Path | None:
+    """Fig. 5: the parameter estimates in time (adaptive case).
+
+    One row per estimated parameter, in its own unit (b in kg m^2, a in kg m, m1 in
+    kg...): the first second on the left, the whole run on the right; each estimate
+    has its own colour and its true value is a dotted line of the same colour.
+    """
     adaptive = {c: r for c, r in runs.items() if r.signals.get("a_hat") is not None
                 and r.signals["a_hat"].shape[1] > 0}
     if not adaptive:
         return None
-    fig, axes = plt.subplots(2, 1, figsize=(7.5, 6.0))
+    rows = max(r.signals["a_hat"].shape[1] for r in adaptive.values())
+    fig, axes = plt.subplots(rows, 2, figsize=(10.0, 2.2 + 2.6 * rows), squeeze=False)
+    colours = plt.rcParams["axes.prop_cycle"].by_key().get("color") or ["tab:red"]
     for case, run in adaptive.items():
-        names = run.unknowns or [f"a{i}" for i in range(run.signals["a_hat"].shape[1])]
+        a_hat = run.signals["a_hat"]
+        names = list(run.unknowns) or [f"a{i}" for i in range(a_hat.shape[1])]
         early = run.t <= min(1.0, run.t[-1])
-        for i, name in enumerate(names):
-            for ax, mask in zip(axes, (early, slice(None)), strict=True):
-                ax.plot(run.t[mask], run.signals["a_hat"][mask, i], color=_style(case)["color"],
-                        label=f"estimate $\\hat{{{name}}}$ ({case})")
-                if i < len(run.a_true):
-                    ax.axhline(run.a_true[i], color="k", ls=":",
-                               label=f"true {name} = {run.a_true[i]:.4g}")
-        truth = np.asarray(run.a_true, dtype=float)
-        if truth.size:
-            late = run.signals["a_hat"][len(run.t) // 10:]
-            lo = min(float(late.min()), float(truth.min()))
-            hi = max(float(late.max()), float(truth.max()))
-            pad = 0.25 * max(hi - lo, abs(hi))
-            axes[1].set_ylim(lo - pad, hi + pad)
-    axes[0].set_title("Fig. 5: parameter estimation in time (top: first second)")
-    for ax in axes:
-        ax.set_ylabel("estimate (SI units; b in kg m$^2$)")
-    return _finish(fig, axes, plt, out / "fig5_parameter_estimate.png")
+        for i in range(a_hat.shape[1]):
+            name = names[i] if i < len(names) else f"a{i}"
+            colour = colours[(i + 3) % len(colours)]
+            unit = PARAMETER_UNITS.get(name, "SI")
+            true = float(run.a_true[i]) if i < len(run.a_true) else None
+            for ax, mask in zip(axes[i], (early, slice(None)), strict=True):
+                ax.plot(run.t[mask], a_hat[mask, i], color=colour, ls="-",
+                        label=f"estimate $\\hat{{{name}}}$" + (f" ({case})" if len(adaptive) > 1
+                                                              else ""))
+                if true is not None:
+                    ax.axhline(true, color=colour, ls=":", lw=1.5,
+                               label=f"true {name} = {true:.4g} {unit.replace('$', '')}")
+            axes[i, 0].set_ylabel(f"$\\hat{{{name}}}$  [{unit}]")
+            if true is not None:
+                late = a_hat[len(run.t) // 10:, i]
+                lo, hi = min(float(late.min()), true), max(float(late.max()), true)
+                pad = 0.25 * max(hi - lo, abs(hi), 1e-12)
+                axes[i, 1].set_ylim(lo - pad, hi + pad)
+    axes[0, 0].set_title("Fig. 5: parameter estimation, first second")
+    axes[0, 1].set_title("whole run")
+    for ax in axes[-1]:
+        ax.set_xlabel("time t [s]")
+    return _finish(fig, list(axes.ravel()), plt, out / f"fig5_parameter_estimate{suffix}.png",
+                   xlabel=None)
 
 
-def paper_figures(runs: dict, out: Path) -> list[Path]:
-    """Write Figs. 2-5 as PNG into ``out``; returns the paths written."""
+def paper_figures(runs: dict, out: Path, suffix: str = "") -> list[Path]:
+    """Write Figs. 2-5 as PNG into ``out``, names ending in ``suffix``; returns the paths."""
     plt = _plt()
     out.mkdir(parents=True, exist_ok=True)
-    paths = [figure_path(runs, out, plt), figure_platform_errors(runs, out, plt),
-             figure_arm_and_force(runs, out, plt)]
-    est = figure_estimate(runs, out, plt)
+    paths = [figure_path(runs, out, plt, suffix), figure_platform_errors(runs, out, plt, suffix),
+             figure_arm_and_force(runs, out, plt, suffix)]
+    est = figure_estimate(runs, out, plt, suffix)
     if est is not None:
         paths.append(est)
     return paths

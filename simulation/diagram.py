@@ -37,9 +37,12 @@ class Diagram:
     ----------
     system : the ``control.InterconnectedSystem``.
     x0 : initial state of the interconnected system.
-    model : the true (plant) numeric model; ``controller_model`` is the one the
-        controllers use (the same numbers; in the adaptive case its unknown
+    model : the true (plant) numeric model: ``[params]`` updated by the scenario's
+        ``[plant]``.
+    controller_model : the model the controllers use (``[params]``; the same as
+        ``model`` without a ``[plant]`` table; in the adaptive case its unknown
         parameters are replaced by a_hat inside the blocks).
+    a_true : the plant's values of the unknown parameters.
     """
 
     system: ct.InterconnectedSystem
@@ -49,6 +52,7 @@ class Diagram:
     scenario: Scenario
     a_true: np.ndarray
     outlist: list[str] = field(default_factory=list)
+    controller_model: NumericModel | None = None
 
 
 def model_for(scenario: Scenario) -> NumericModel:
@@ -59,6 +63,13 @@ def model_for(scenario: Scenario) -> NumericModel:
     return numeric_model(scenario.params, inputs)
 
 
+def plant_model_for(scenario: Scenario, controller_model: NumericModel | None = None
+                    ) -> NumericModel:
+    """The true plant's numeric model: ``[params]`` updated by ``[plant]``."""
+    model = controller_model or model_for(scenario)
+    return model.with_params(**scenario.plant) if scenario.plant else model
+
+
 def build_diagram(scenario: Scenario, case: str = "nonadaptive",
                   force_loop: str | None = None) -> Diagram:
     """Assemble the closed loop of the scenario for one case."""
@@ -67,12 +78,13 @@ def build_diagram(scenario: Scenario, case: str = "nonadaptive",
     adaptive = case == "adaptive"
     loop = force_loop or scenario.force_loop
     model = model_for(scenario)
+    true_model = plant_model_for(scenario, model)
     k = len(model.inputs.constraint)
-    a_true = model.theta_vector()
+    a_true = true_model.theta_vector()
     na = len(a_true)
     g = scenario.gains
     blocks = [
-        plant(model, alpha=scenario.alpha, beta=scenario.beta),
+        plant(true_model, alpha=scenario.alpha, beta=scenario.beta),
         reference(model, scenario.reference, g.lambda_d),
         position_controller(model, as_matrix(g.Kp, 3), as_matrix(g.Kd, 3),
                             as_matrix(g.Lambda, 3), adaptive=adaptive),
@@ -91,16 +103,18 @@ def build_diagram(scenario: Scenario, case: str = "nonadaptive",
         blocks.append(adaptation_law(na, as_matrix(g.Gamma, na), proj))
     outlist = (vec("q", 7) + vec("dw", 4) + vec("e", 3) + vec("lambda_h", k) + vec("u", 4)
                + vec("u_f", k) + (vec("a_hat", na) if adaptive else []))
-    system = ct.interconnect(blocks, inplist=[], outlist=outlist,
+    # the outputs carry the signal names (system.output_labels: 'q[0]', ..., 'e[0]', ...),
+    # so input_output_response(...).outputs can be indexed by name (output_index)
+    system = ct.interconnect(blocks, inplist=[], outlist=outlist, outputs=outlist,
                              name=f"posforce_{case}", check_unused=False)
     # initial state: the plant's, then the adaptation's and sensor's
     if scenario.q0 is None:
-        q0 = model.initial_state()
+        q0 = true_model.initial_state()
     elif scenario.on_constraint:
-        q0 = model.solve_constrained(scenario.q0)
+        q0 = true_model.solve_constrained(scenario.q0)
     else:
         q0 = np.asarray(scenario.q0, dtype=float)
-    dw0 = model.w_dot(q0, scenario.dq0)
+    dw0 = true_model.w_dot(q0, scenario.dq0)
     x0 = np.zeros(system.nstates)
     for sys, off in zip(system.syslist, system.state_offset, strict=True):
         if sys.name == "plant":
@@ -109,5 +123,5 @@ def build_diagram(scenario: Scenario, case: str = "nonadaptive",
             x0[off:off + na] = scenario.a_hat0_ratio * a_true
         elif sys.name == "sensor":
             x0[off:off + k] = np.atleast_1d(g.lambda_d)
-    return Diagram(system=system, x0=x0, model=model, case=case, scenario=scenario,
-                   a_true=a_true, outlist=outlist)
+    return Diagram(system=system, x0=x0, model=true_model, case=case, scenario=scenario,
+                   a_true=a_true, outlist=outlist, controller_model=model)

@@ -1,6 +1,6 @@
 """A simulation scenario: physical parameters, gains, reference, initial state, solver.
 
-The paper's scenario (section 5 with CONVENTIONS.md's defaults) is
+The paper's scenario (section 5 with the defaults of docs/conventions.md) is
 ``paper_scenario()``, read from the package data ``posforce/scenarios/paper.toml``
 (``load_scenario()`` with no path); the dataclass defaults below hold the same values.
 
@@ -8,6 +8,7 @@ Scenario files are TOML::
 
     name = "paper"
     [params]      m1, m2, mc, Ic, l1, l2, l, r, d, e, g
+    [plant]       any key of [params]: the true plant's value where it differs
     [gains]       Kp, Kd, Lambda, Kf, K0, K1, Gamma, lambda_d
     [reference]   offset, amplitude, frequency, phase
     [constraint]  phi, constrained, alpha, beta
@@ -26,6 +27,11 @@ differ from the paper's, a missing gain is the paper's diagonal value times the
 identity of the right size (and a missing reference is the paper's, cut to
 n_zeta components).
 
+``[params]`` is the model the controllers use; ``[plant]`` (empty by default)
+gives the true plant's physical parameters where they differ from it (a
+plant-controller mismatch): the plant block uses ``[params]`` updated by
+``[plant]``, and the adaptive case's true values a are the plant's.
+
 Every problem raises :class:`ScenarioError`, one line that names the key and
 its value, e.g. ``scenario paper.toml: [params] m1 = -3.0: must be positive``.
 """
@@ -34,6 +40,7 @@ from __future__ import annotations
 
 import ast
 import math
+import os
 import re
 import tomllib
 from collections.abc import Mapping
@@ -116,6 +123,8 @@ class Scenario:
 
     name: str = "paper"
     params: dict = field(default_factory=lambda: dict(DEFAULT_PARAMS))
+    #: the true plant's parameters where they differ from ``params`` (the controllers')
+    plant: dict = field(default_factory=dict)
     gains: Gains = field(default_factory=Gains)
     reference: Reference = field(default_factory=Reference)
     #: holonomic constraint(s) phi(q_r) = 0 and the coordinates they fix
@@ -124,7 +133,7 @@ class Scenario:
     #: constraint stabilization W(phi) = phi_dd + 2 alpha phi_d + beta^2 phi
     alpha: float = 10.0
     beta: float = 10.0
-    #: initial generalized coordinates (None: CONVENTIONS.md's, q_2r on the constraint)
+    #: initial generalized coordinates (None: docs/conventions.md's, q_2r on the constraint)
     q0: np.ndarray | None = None
     #: initial generalized velocity (only its admissible part is used)
     dq0: np.ndarray = field(default_factory=lambda: np.zeros(7))
@@ -145,6 +154,9 @@ class Scenario:
     method: str = "LSODA"
     segments: int = 40
     output_dt: float = 0.01
+    #: how the diagram is evaluated: "compiled" (numba, posforce.simulation.engine) or
+    #: "python" (the blocks' Python functions, posforce.simulation.evaluate)
+    engine: str = "compiled"
     #: text of the file it was read from (recorded as static data)
     source_text: str = ""
 
@@ -160,16 +172,18 @@ class Scenario:
 #: the keys of each table (and the order in which scenario_to_dict writes them)
 TABLES: dict[str, tuple[str, ...]] = {
     "params": PARAM_NAMES,
+    "plant": PARAM_NAMES,
     "gains": ("Kp", "Kd", "Lambda", "Kf", "K0", "K1", "Gamma", "lambda_d"),
     "reference": ("offset", "amplitude", "frequency", "phase"),
     "constraint": ("phi", "constrained", "alpha", "beta"),
     "initial": ("q", "dq", "on_constraint"),
     "adaptation": ("unknowns", "a_hat0_ratio", "projection"),
     "loop": ("force_loop", "sensor_tau"),
-    "simulation": ("horizon", "rtol", "atol", "method", "segments", "output_dt"),
+    "simulation": ("horizon", "rtol", "atol", "method", "segments", "output_dt", "engine"),
 }
 TOP_LEVEL_KEYS: tuple[str, ...] = ("name",)
 METHODS: tuple[str, ...] = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+ENGINES: tuple[str, ...] = ("compiled", "python")
 FORCE_LOOPS: tuple[str, ...] = ("exact", "sensor")
 COORDINATES: tuple[str, ...] = ("x", "y", "theta", "phi_l", "phi_r", "q1", "q2")
 #: manipulator coordinates q_r: those a holonomic constraint may fix
@@ -422,24 +436,32 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", source_text: str =
     if "name" in data:
         name = reader.string(None, "name", data["name"])
 
-    # ---------------------------------------------------------- [params]
-    params_in = tables.get("params", {})
-    params: dict[str, float] = {}
-    for key, value in params_in.items():
-        number = reader.number("params", key, value)
-        where = reader.where("params", key, value)
-        if key == "e" and number == 0.0:
-            raise reader.fail(f"{where}: singular guidance point (det R = -l/(2e))")
-        if key == "d":
-            if number < 0:
-                raise reader.fail(f"{where}: must be >= 0")
-        elif number <= 0:
-            raise reader.fail(f"{where}: must be positive")
-        params[key] = number
+    # ---------------------------------------------------------- [params], [plant]
+    def physical(table: str) -> dict[str, float]:
+        out: dict[str, float] = {}
+        for key, value in tables.get(table, {}).items():
+            number = reader.number(table, key, value)
+            where = reader.where(table, key, value)
+            if key == "e" and number == 0.0:
+                raise reader.fail(f"{where}: singular guidance point (det R = -l/(2e))")
+            if key == "d":
+                if number < 0:
+                    raise reader.fail(f"{where}: must be >= 0")
+            elif number <= 0:
+                raise reader.fail(f"{where}: must be positive")
+            out[key] = number
+        return out
+
+    params = physical("params")
     try:
         params = validate_params(params)
     except ValueError as exc:  # whatever validate_params knows beyond the checks above
         raise reader.fail(f"[params] {_fmt(params)}: {exc}") from None
+    plant_params = physical("plant")
+    try:
+        validate_params(dict(params, **plant_params))
+    except ValueError as exc:
+        raise reader.fail(f"[plant] {_fmt(plant_params)}: {exc}") from None
 
     # ---------------------------------------------------------- [constraint]
     tc = tables.get("constraint", {})
@@ -488,8 +510,12 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", source_text: str =
                 "expected at least one parameter"
             )
     n_a = len(unknowns)
-    ratio = reader.positive("adaptation", "a_hat0_ratio", ta.get("a_hat0_ratio",
-                                                                 base.a_hat0_ratio))
+    # a_hat(0) = 0 is a common choice; a negative initial estimate is refused
+    ratio = reader.number("adaptation", "a_hat0_ratio", ta.get("a_hat0_ratio",
+                                                               base.a_hat0_ratio))
+    if ratio < 0:
+        raise reader.fail(f"{reader.where('adaptation', 'a_hat0_ratio', ratio)}: "
+                          "must be >= 0")
     projection = base.projection
     if "projection" in ta and ta["projection"] is not False and ta["projection"] is not None:
         value = ta["projection"]
@@ -565,6 +591,7 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", source_text: str =
     if segments < 1:
         raise reader.fail(f"{reader.where('simulation', 'segments', segments)}: must be >= 1")
     output_dt = reader.positive("simulation", "output_dt", ts.get("output_dt", base.output_dt))
+    engine = reader.choice("simulation", "engine", ts.get("engine", base.engine), ENGINES)
     if output_dt > horizon:
         raise reader.fail(
             f"{reader.where('simulation', 'output_dt', output_dt)}: "
@@ -572,32 +599,120 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", source_text: str =
         )
 
     scenario = Scenario(
-        name=name, params=params, gains=gains, reference=reference,
+        name=name, params=params, plant=plant_params, gains=gains, reference=reference,
         constraint=constraint, constrained=constrained, alpha=alpha, beta=beta,
         q0=q0, dq0=dq0, on_constraint=on_constraint, unknowns=unknowns,
         a_hat0_ratio=ratio, projection=projection,
         force_loop=force_loop, sensor_tau=sensor_tau, horizon=horizon, rtol=rtol,
-        atol=atol, method=method, segments=segments, output_dt=output_dt,
+        atol=atol, method=method, segments=segments, output_dt=output_dt, engine=engine,
         source_text=source_text,
     )
+    _check_limits(scenario, reader)
     if check_constraint:
         _check_reachable(scenario, reader)
+        _check_unknowns(scenario, reader)
     return scenario
+
+
+# ====================================================================== limits
+
+#: the longest simulated horizon one run may ask for [s]
+MAX_HORIZON = 1e4
+#: the most output samples (horizon / output_dt + 1) one run may hold
+MAX_SAMPLES = 1_000_000
+#: the most recording segments one run may ask for
+MAX_SEGMENTS = 100_000
+#: memory one output sample costs, all signals traced, kept and concatenated (an
+#: overestimate: about 60 signal columns, the state and the solver's points, twice)
+BYTES_PER_SAMPLE = 2048
+
+
+def _memory_bytes() -> int | None:
+    """The machine's physical memory in bytes (None where the OS does not say)."""
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def _size(nbytes: float) -> str:
+    """Bytes as MiB or GiB, three digits."""
+    return f"{nbytes / 2**20:.3g} MiB" if nbytes < 2**30 else f"{nbytes / 2**30:.3g} GiB"
+
+
+def _check_limits(s: Scenario, reader: _Reader) -> None:
+    """Bounds on the horizon, the number of samples, the segments and the memory."""
+    where = reader.where
+    if s.horizon > MAX_HORIZON:
+        raise reader.fail(f"{where('simulation', 'horizon', s.horizon)}: exceeds the limit "
+                          f"of {MAX_HORIZON:g} s of one run")
+    samples = math.floor(s.horizon / s.output_dt + 1e-9) + 1
+    if samples > MAX_SAMPLES:
+        raise reader.fail(
+            f"{where('simulation', 'output_dt', s.output_dt)}: horizon / output_dt gives "
+            f"{samples} samples, more than the limit of {MAX_SAMPLES} "
+            "(raise output_dt or shorten the horizon)"
+        )
+    if s.segments > MAX_SEGMENTS:
+        raise reader.fail(f"{where('simulation', 'segments', s.segments)}: exceeds the "
+                          f"limit of {MAX_SEGMENTS} segments")
+    memory = _memory_bytes()
+    need = samples * BYTES_PER_SAMPLE
+    if memory is not None and need > memory // 2:
+        raise reader.fail(
+            f"{where('simulation', 'output_dt', s.output_dt)}: {samples} samples need "
+            f"about {_size(need)}, more than half of this machine's memory "
+            f"({_size(memory)}; raise output_dt or shorten the horizon)"
+        )
+
+
+def check_limits(s: Scenario, source: str = "<scenario>") -> None:
+    """Raise :class:`ScenarioError` when a scenario built in code exceeds a run's limits.
+
+    Files are checked when read; this is for a :class:`Scenario` made or changed in
+    Python (``dataclasses.replace(scenario, horizon=1e9)``).
+    """
+    _check_limits(s, _Reader(source))
+
+
+def _check_unknowns(s: Scenario, reader: _Reader) -> None:
+    """The model must be linear in the unknowns (the regressor of (35)); derives it once."""
+    from ..derivation import ModelInputs, numeric_model
+
+    if not s.unknowns:
+        return
+    where = reader.where("adaptation", "unknowns", list(s.unknowns))
+    try:
+        numeric_model(s.params, inputs=ModelInputs(constraint=s.constraint,
+                                                   constrained=s.constrained,
+                                                   unknowns=s.unknowns))
+    except Exception as exc:  # NotLinearError, a zero regressor, a failed derivation
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise reader.fail(f"{where}: {first}") from None
 
 
 def _check_reachable(s: Scenario, reader: _Reader) -> None:
     """The arm must reach phi = 0 where d phi / d q_2r is regular (numeric model)."""
-    from ..derivation import ModelInputs, numeric_model
-
     phi = s.constraint[0] if len(s.constraint) == 1 else list(s.constraint)
     where = reader.where("constraint", "phi", phi)
     start = np.zeros(len(COORDINATES)) if s.q0 is None else s.q0
+    # the controllers' model, and the true plant's when [plant] differs from it
+    sets = [("", s.params)] + ([(" (with [plant])", dict(s.params, **s.plant))]
+                               if s.plant else [])
+    for label, values in sets:
+        _check_reachable_with(s, reader, f"{where}{label}", start, values)
+
+
+def _check_reachable_with(s: Scenario, reader: _Reader, where: str, start: np.ndarray,
+                          values: dict) -> None:
+    from ..derivation import ModelInputs, numeric_model
+
     try:
         # the reachability does not depend on the unknowns: keep the paper's, so that
         # only a new constraint needs a new derivation
         inputs = ModelInputs(constraint=s.constraint, constrained=s.constrained,
                              unknowns=DEFAULT_UNKNOWNS)
-        model = numeric_model(s.params, inputs=inputs)
+        model = numeric_model(values, inputs=inputs)
         q = model.solve_constrained(start)
         dphi = np.atleast_2d(model.fn.tangent(q, np.zeros(N_W), model.p)[1])
     except ValueError as exc:
@@ -611,7 +726,7 @@ def _check_reachable(s: Scenario, reader: _Reader) -> None:
                           f"{exc})") from None
     smallest = float(np.min(np.linalg.svd(dphi, compute_uv=False)))
     if smallest < 1e-4:
-        vals = ", ".join(f"{n}={s.params[n]:g}" for n in ("l1", "l2"))
+        vals = ", ".join(f"{n}={values[n]:g}" for n in ("l1", "l2"))
         raise reader.fail(
             f"{where}: reached only where d phi / d q_2r is singular "
             f"(smallest singular value {smallest:.3g}; {vals})"
@@ -731,6 +846,7 @@ def scenario_to_dict(s: Scenario) -> dict:
     return {
         "name": s.name,
         "params": {k: float(s.params[k]) for k in PARAM_NAMES if k in s.params},
+        "plant": {k: float(s.plant[k]) for k in PARAM_NAMES if k in s.plant},
         "gains": {k: _plain(getattr(s.gains, k)) for k in TABLES["gains"]},
         "reference": {k: _plain(getattr(s.reference, k)) for k in TABLES["reference"]},
         "constraint": {
@@ -748,14 +864,17 @@ def scenario_to_dict(s: Scenario) -> dict:
         "simulation": {
             "horizon": float(s.horizon), "rtol": float(s.rtol), "atol": float(s.atol),
             "method": s.method, "segments": int(s.segments), "output_dt": float(s.output_dt),
+            "engine": s.engine,
         },
         "source_text": s.source_text,
     }
 
 
 __all__ = [
-    "DEFAULT_CONSTRAINED", "DEFAULT_CONSTRAINT", "FORCE_LOOPS", "Gains", "METHODS",
-    "PACKAGE_SCENARIOS", "Reference", "Scenario", "ScenarioError", "TABLES", "load_scenario",
+    "DEFAULT_CONSTRAINED", "DEFAULT_CONSTRAINT", "ENGINES", "FORCE_LOOPS", "Gains", "MAX_HORIZON",
+    "MAX_SAMPLES", "MAX_SEGMENTS", "METHODS",
+    "PACKAGE_SCENARIOS", "Reference", "Scenario", "ScenarioError", "TABLES", "check_limits",
+    "load_scenario",
     "packaged_scenario_text", "paper_scenario",
     "parse_scenario", "scenario_from_dict", "scenario_to_dict",
 ]

@@ -1,10 +1,13 @@
 """The ``posforce`` command end to end, in subprocesses (``python -m posforce.cli``).
 
-Bad input: one line on stderr, exit status 2, no traceback, nothing written.
-``simulate`` on a short scenario: JSON summary, recordings, figures, overwrite
-protection.  ``inspect`` reads back what ``simulate`` summarized; the recording
-round-trips the simulated signals.  A real run stopped by SIGINT exits 130 and
-keeps a readable recording.  ``verify --json`` lists the paper check.
+Bad input (the scenario's keys and values, the unknowns' regressor, the limits of a
+run, ``snapshot --time``): one line on stderr, exit status 2, no traceback, nothing
+written.  ``simulate`` on a short scenario: JSON summary, recordings, figures,
+overwrite protection of both.  ``inspect`` reads back what ``simulate`` summarized;
+the recording round-trips the simulated signals.  SIGINT at moments of start-up
+(imports, the model's derivation, the recording's set-up), during the integration
+and while the figures are drawn exits 130 in one line and keeps what was recorded.
+``verify --json`` lists the paper check.
 """
 
 from __future__ import annotations
@@ -23,9 +26,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rerun as rr
-from posforce.recording.reader import check_recording, read_recording
 
 from posforce.errors import RecordingError
+from posforce.recording.reader import check_recording, read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parent / "data"
@@ -109,6 +112,15 @@ BAD_INPUT = [
     ("unknown-option", "", ["--bogus"], ["unrecognized arguments", "--bogus"]),
     ("bad-choice", "", ["--case", "both-ways"], ["--case", "invalid choice"]),
     ("out-is-a-file", "", ["--out", "scenario.toml"], ["--out", "scenario.toml"]),
+    # what can fail before a recording opens fails before it: no empty .rrd is left
+    ("unknown-not-linear", "[adaptation]\nunknowns = ['d']\n", [],
+     ["scenario.toml", "[adaptation] unknowns = ['d']", "not linear"]),
+    ("horizon-limit", "[simulation]\nhorizon = 1e9\n", [],
+     ["scenario.toml", "[simulation] horizon = 1000000000.0", "limit"]),
+    ("samples-limit", "[simulation]\noutput_dt = 1e-6\n", [],
+     ["[simulation] output_dt = 1e-06", "samples", "limit"]),
+    ("negative-estimate", "[adaptation]\na_hat0_ratio = -1\n", [],
+     ["[adaptation] a_hat0_ratio = -1.0", ">= 0"]),
 ]
 
 
@@ -159,11 +171,8 @@ def simulated(tmp_path_factory):
     """``simulate --scenario short.toml --out out --json`` in a fresh directory."""
     cwd = tmp_path_factory.mktemp("simulate")
     shutil.copy(SHORT, cwd / "short.toml")
-    t0 = time.perf_counter()
     proc = posforce("simulate", "--scenario", "short.toml", "--out", "out", "--json", cwd=cwd)
-    wall = time.perf_counter() - t0
     assert proc.returncode == 0, proc.stderr
-    print(f"simulate (both cases, 2 s): {wall:.1f} s")
     return cwd, proc, json.loads(proc.stdout)
 
 
@@ -231,6 +240,41 @@ def test_simulate_does_not_overwrite_without_force(simulated, tmp_path):
     assert t.size == 201 and check_recording(t, signals, meta) == []
 
 
+def test_a_rerun_without_force_names_its_figures_with_its_recording(simulated, tmp_path):
+    src, _, _ = simulated
+    shutil.copytree(src / "out", tmp_path / "out")
+    shutil.copy(SHORT, tmp_path / "short.toml")
+    out = tmp_path / "out"
+    before = {p.name: _digest(p) for p in out.iterdir()}
+    proc = posforce("simulate", "--scenario", "short.toml", "--out", "out", "--case",
+                    "nonadaptive", "--json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    line = _one_line(proc.stderr)
+    assert "nonadaptive-1.rrd" in line and "*-1.png" in line and "--force" in line, line
+    doc = json.loads(proc.stdout)["nonadaptive"]
+    new = [f.replace(".png", "-1.png") for f in FIGURES[:3]]  # no Fig. 5 without adaptive
+    assert doc["recording"] == str(Path("out") / "nonadaptive-1.rrd")
+    assert doc["figures"] == [str(Path("out") / f) for f in new]
+    # the earlier run's recordings and figures are untouched
+    assert {p.name: _digest(p) for p in out.iterdir() if p.name in before} == before
+    assert sorted(p.name for p in out.iterdir()) == sorted([*before, "nonadaptive-1.rrd", *new])
+    for f in new:
+        assert (out / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", f
+
+
+# ------------------------------------------------------------------ snapshot
+
+@pytest.mark.parametrize("when", ["-5", "1e6", "nan"])
+def test_a_snapshot_time_outside_the_recording_is_one_line_and_exit_2(simulated, when):
+    cwd, _, _ = simulated
+    proc = posforce("snapshot", "out/nonadaptive.rrd", "--time", when, "-o", "snap.png",
+                    cwd=cwd, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    line = _one_line(proc.stderr)
+    assert f"--time {float(when):g}" in line and "outside" in line and "[0, 2] s" in line, line
+    assert not (cwd / "snap.png").exists()
+
+
 # ------------------------------------------------------------------ inspect
 
 @pytest.mark.parametrize("case", CASES)
@@ -267,7 +311,8 @@ def recorded_run(tmp_path_factory):
         recorder = open_recording(path, "adaptive", static_metadata(scenario, "adaptive"),
                                   notify=lambda message: None)
         run = simulate(scenario, "adaptive", recorder=recorder, progress=False)
-        assert recorder.path == path and recorder.segments == 3
+        # at least the 3 segment ends (the runner also flushes every FLUSH_WALL_S of wall)
+        assert recorder.path == path and recorder.segments >= 3
         yield run, read_recording(path)
     finally:
         rr.set_strict_mode(was_strict)
@@ -326,7 +371,7 @@ def test_sigint_stops_a_real_run_and_keeps_its_recording(tmp_path):
         start_new_session=True,  # its own session: the SIGINT below reaches it only
     )
     try:
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 300  # a guard against a hang, not a speed target
         size, t_first = -1, None
         while t_first is None:
             assert proc.poll() is None, f"run ended before the SIGINT: {proc.communicate()}"
@@ -337,7 +382,7 @@ def test_sigint_stops_a_real_run_and_keeps_its_recording(tmp_path):
                     t_seen = read_recording(path)[0]
                 except RecordingError:
                     continue
-                if t_seen.size:
+                if t_seen.size > 1:  # more than the initial point
                     t_first = float(t_seen[-1])
             time.sleep(0.05)
         caught = _catches_sigint(proc.pid)
@@ -372,6 +417,126 @@ def test_sigint_stops_a_real_run_and_keeps_its_recording(tmp_path):
     ]
 
 
+def _default_sigint() -> None:
+    """In the child before exec: a process started in the background inherits SIGINT
+    ignored, and Python then installs no KeyboardInterrupt handler."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def _mapped(pid: int, fragment: str) -> bool:
+    """Whether the process has a shared library whose path holds ``fragment`` (Linux)."""
+    try:
+        return fragment in Path(f"/proc/{pid}/maps").read_text()
+    except OSError:
+        return False
+
+
+def _interrupt_when(argv, cwd: Path, ready, env=None, delay: float = 0.0):
+    """Start ``argv``, wait until ``ready(proc)`` (then ``delay`` s), send SIGINT.
+
+    Returns (returncode, stderr); fails if the process ends before the moment comes.
+    """
+    proc = subprocess.Popen(argv, cwd=cwd, env=env or _env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=_default_sigint)
+    try:
+        deadline = time.monotonic() + 300  # a guard against a hang, not a speed target
+        while not ready(proc):
+            assert proc.poll() is None, f"ended before the moment came: {proc.communicate()}"
+            assert time.monotonic() < deadline, "the moment never came"
+            time.sleep(0.005)
+        if delay:
+            time.sleep(delay)
+        assert proc.poll() is None, f"ended before the SIGINT: {proc.communicate()}"
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return proc.returncode, stderr
+
+
+_MODULE = [sys.executable, "-m", "posforce"]
+_SCRIPT = [str(Path(sys.executable).with_name("posforce"))]
+
+
+def _startup_moments():
+    """(id, entry, ready, delay, cold cache): moments of a ``simulate`` start-up."""
+    return [
+        # numpy's extension mapped: the heavy imports under way
+        ("imports", _MODULE, lambda p: _mapped(p.pid, "_multiarray_umath"), 0.0, False),
+        # later in the imports (scipy, control): where CPython once ended with -2, not 130
+        ("imports-later", _MODULE, lambda p: _mapped(p.pid, "_multiarray_umath"), 0.35, False),
+        ("imports-console-script", _SCRIPT, lambda p: _mapped(p.pid, "_multiarray_umath"),
+         0.0, False),
+        # an empty cache: the model is being derived (SymPy, seconds)
+        ("model-derivation", _MODULE, lambda p: _mapped(p.pid, "_multiarray_umath"), 1.0, True),
+        # rerun's bindings mapped: rerun imported, the recording being set up
+        ("recording-setup", _MODULE, lambda p: _mapped(p.pid, "rerun_bindings"), 0.0, False),
+    ]
+
+
+@pytest.mark.parametrize(("entry", "ready", "delay", "cold"),
+                         [m[1:] for m in _startup_moments()],
+                         ids=[m[0] for m in _startup_moments()])
+def test_sigint_at_a_moment_of_start_up_exits_130_in_one_line(tmp_path, entry, ready, delay,
+                                                               cold):
+    if not Path(entry[0]).exists():
+        pytest.skip(f"no {entry[0]}")
+    shutil.copy(SHORT, tmp_path / "short.toml")
+    env = _env()
+    if cold:
+        env["POSFORCE_CACHE_DIR"] = str(tmp_path / "cache")
+    code, stderr = _interrupt_when(
+        [*entry, "simulate", "--scenario", "short.toml", "--out", "out"], tmp_path, ready,
+        env=env, delay=delay)
+    assert code == 130, (code, stderr)
+    line = _one_line(stderr)
+    assert "interrupted" in line and "Exception ignored" not in stderr, stderr
+    # nothing half-made: a recording left behind holds samples, no PNG is partial
+    for rrd in (tmp_path / "out").glob("*.rrd") if (tmp_path / "out").exists() else ():
+        assert read_recording(rrd)[0].size > 0, rrd
+    assert not list(tmp_path.rglob("*.tmp"))
+
+
+def test_sigint_while_the_figures_are_drawn_keeps_the_recordings_and_no_partial_png(tmp_path):
+    shutil.copy(SHORT, tmp_path / "short.toml")
+    out = tmp_path / "out"
+    code, stderr = _interrupt_when(
+        [*_MODULE, "simulate", "--scenario", "short.toml", "--out", "out",
+         "--case", "nonadaptive"], tmp_path,
+        lambda p: any(out.glob("fig2_platform_path*")) if out.exists() else False)
+    assert code == 130, (code, stderr)
+    line = _one_line(stderr)
+    assert "interrupted" in line and "nonadaptive.rrd" in line, line
+    t, signals, meta = read_recording(out / "nonadaptive.rrd")
+    assert t.size == 201 and meta["extra"]["status"] == "completed"
+    for png in out.glob("*.png"):
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
+    assert not list(out.glob(".*.tmp"))
+
+
+def test_sigint_1_s_after_the_adaptive_recording_opens_keeps_series(tmp_path):
+    # the first 0.5 s of simulated time hold most of the adaptive run's computing: the
+    # runner must hand the recorder what it has integrated while it integrates
+    # (the paper's 20 s, sampled every ms: still integrating 1 s after the file opens)
+    shutil.copy(INTERRUPT, tmp_path / "interrupt.toml")
+    path = tmp_path / "out" / "adaptive.rrd"
+    code, stderr = _interrupt_when(
+        [*_MODULE, "simulate", "--scenario", "interrupt.toml", "--out", "out", "--case",
+         "adaptive", "--no-figures"], tmp_path, lambda p: path.exists(), delay=1.0)
+    assert code == 130, (code, stderr)
+    line = _one_line(stderr)
+    assert "interrupted" in line, line
+    assert path.exists(), f"no recording kept: {line}"
+    t, signals, meta = read_recording(path)
+    assert t.size > 1 and t[0] == 0.0 and t[-1] < 20.0
+    for name in ("e", "e_lambda", "phi", "a_hat", "V"):
+        assert signals[name].shape[0] == t.size and np.all(np.isfinite(signals[name])), name
+    assert meta["extra"]["status"] == "interrupted"
+
+
 # ------------------------------------------------------------------ verify
 
 def test_verify_json_lists_the_paper_check(tmp_path):
@@ -389,3 +554,13 @@ def test_verify_json_lists_the_paper_check(tmp_path):
     assert q11[0]["verdict"] == "differs"
     assert q11[0]["printed"] == "m1 + m2" and q11[0]["derived"] == "m1 + m2 + mc"
     assert q11[0]["correction"]
+
+
+def test_a_ctrl_c_inside_compiled_code_counts_as_an_interrupt():
+    from posforce.cli import _interrupt
+
+    wrapped = SystemError("CPUDispatcher(<function trace>) returned a result with an "
+                          "exception set")
+    wrapped.__context__ = KeyboardInterrupt()
+    assert _interrupt(KeyboardInterrupt()) and _interrupt(wrapped)
+    assert not _interrupt(SystemError("a real one")) and not _interrupt(ValueError())

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import rerun as rr
+
 from posforce.recording.snapshot import (
     INSTALL_HINT,
     RendererUnavailable,
@@ -13,7 +14,6 @@ from posforce.recording.snapshot import (
     snapshot,
 )
 from posforce.recording.writer import open_recording
-
 from tests.doubles import synthetic_run
 
 

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
 from posforce.derivation.parameters import DEFAULT_PARAMS
 from posforce.simulation.scenario import (
     Gains,
@@ -209,7 +210,11 @@ BAD = [
      r"parameter"),
     ("[adaptation]\nunknowns = ['b', 'b']", r"\[adaptation\] unknowns = .*'b' given twice"),
     ("[adaptation]\nunknowns = []", r"\[adaptation\] unknowns = \[\]: expected at least one"),
-    ("[adaptation]\na_hat0_ratio = 0", r"\[adaptation\] a_hat0_ratio = 0: must be positive"),
+    ("[adaptation]\na_hat0_ratio = -0.5", r"\[adaptation\] a_hat0_ratio = -0\.5: must be >= 0"),
+    ("[simulation]\nhorizon = 1e9", r"\[simulation\] horizon = 1000000000\.0: exceeds the limit"),
+    ("[simulation]\noutput_dt = 1e-6",
+     r"\[simulation\] output_dt = 1e-06: horizon / output_dt gives 20000001 samples, more"),
+    ("[simulation]\nsegments = 1000000000", r"\[simulation\] segments = 1000000000: exceeds"),
     ("[adaptation]\nprojection = true",
      r"\[adaptation\] projection = true: expected \[low, high\]"),
     ("[adaptation]\nprojection = [2.0, 1.0]", r"\[adaptation\] projection = \[2\.0, 1\.0\]: "
@@ -302,3 +307,45 @@ def test_non_symmetric_matrix_is_rejected(seed, skew):
     text = f"[gains]\nKd = {_toml_value(M.tolist())}"
     with pytest.raises(ScenarioError, match=r"\[gains\] Kd = .*: not symmetric"):
         parse_scenario(text, "skew.toml")
+
+
+# ------------------------------------------------------------------ limits and the model
+
+def test_a_zero_initial_estimate_is_allowed():
+    s = parse_scenario("[adaptation]\na_hat0_ratio = 0", "zero.toml")
+    assert s.a_hat0_ratio == 0.0
+
+
+def test_an_unknown_the_model_is_not_linear_in_names_the_file_and_the_key():
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario("[adaptation]\nunknowns = ['d']", "d.toml")
+    message = str(info.value)
+    assert message.startswith("scenario d.toml: [adaptation] unknowns = ['d']: ")
+    assert "not linear" in message and "\n" not in message
+
+
+def test_more_samples_than_half_the_memory_is_refused(monkeypatch):
+    import posforce.simulation.scenario as scenario_module
+
+    # 2001 samples of the paper's run against a machine of 1 MiB
+    monkeypatch.setattr(scenario_module, "_memory_bytes", lambda: 2**20)
+    with pytest.raises(ScenarioError, match=r"\[simulation\] output_dt = 0\.01: 2001 "
+                                            r"samples need about 3\.91 MiB, more than half"):
+        parse_scenario("", "small.toml")
+    monkeypatch.setattr(scenario_module, "_memory_bytes", lambda: 2**30)
+    assert parse_scenario("", "large.toml").output_dt == 0.01
+
+
+def test_check_limits_catches_a_scenario_changed_in_python():
+    from dataclasses import replace
+
+    from posforce.simulation.scenario import MAX_HORIZON, check_limits
+
+    s = paper_scenario()
+    check_limits(s)  # the paper's run is within the limits
+    with pytest.raises(ScenarioError,
+                       match=r"^scenario code: \[simulation\] horizon = 1000000000\.0: exceeds"):
+        check_limits(replace(s, horizon=1e9), "code")
+    with pytest.raises(ScenarioError, match=r"output_dt = 1e-05: .* more than the limit"):
+        check_limits(replace(s, output_dt=1e-5), "code")
+    check_limits(replace(s, horizon=MAX_HORIZON, output_dt=0.1))
