@@ -1,4 +1,5 @@
-"""Test doubles: a made-up run in the data contract's shapes (not a simulation)."""
+"""Test doubles: a model with matrices replaced (``corrupted``), and a made-up run in the
+data contract's shapes (``synthetic_run``, not a simulation)."""
 
 from __future__ import annotations
 
@@ -76,3 +77,34 @@ def synthetic_run(
         "desired_path": np.column_stack([1.5 * np.sin(tp), 1.5 * np.cos(tp)]),
     }
     return out, static
+
+
+class Corrupted:
+    """A model-like object: the given attributes replaced, all others from ``base``."""
+
+    def __init__(self, base, **overrides):
+        object.__setattr__(self, "_base", base)
+        object.__setattr__(self, "_overrides", dict(overrides))
+
+    def __getattr__(self, name):
+        overrides = object.__getattribute__(self, "_overrides")
+        if name in overrides:
+            return overrides[name]
+        return getattr(object.__getattribute__(self, "_base"), name)
+
+    def __setattr__(self, name, value):
+        raise AttributeError("a corrupted model is read-only")
+
+    def __repr__(self) -> str:
+        names = ", ".join(sorted(object.__getattribute__(self, "_overrides")))
+        return f"Corrupted({names})"
+
+
+def corrupted(model=None, **overrides) -> Corrupted:
+    """A copy of ``model`` (default: the derived model) with some matrices replaced.
+
+    Example: ``corrupted(M, C=C_with_a_flipped_sign)``.
+    """
+    from posforce.verification.identities import default_model
+
+    return Corrupted(default_model() if model is None else model, **overrides)

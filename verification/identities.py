@@ -132,35 +132,6 @@ def _model(model):
     return default_model() if model is None else model
 
 
-class Corrupted:
-    """A model-like object: the given attributes replaced, all others from ``base``."""
-
-    def __init__(self, base, **overrides):
-        object.__setattr__(self, "_base", base)
-        object.__setattr__(self, "_overrides", dict(overrides))
-
-    def __getattr__(self, name):
-        overrides = object.__getattribute__(self, "_overrides")
-        if name in overrides:
-            return overrides[name]
-        return getattr(object.__getattribute__(self, "_base"), name)
-
-    def __setattr__(self, name, value):
-        raise AttributeError("a corrupted model is read-only")
-
-    def __repr__(self) -> str:
-        names = ", ".join(sorted(object.__getattribute__(self, "_overrides")))
-        return f"Corrupted({names})"
-
-
-def corrupted(model=None, **overrides) -> Corrupted:
-    """A copy of ``model`` (default: the derived model) with some matrices replaced.
-
-    Example: ``corrupted(M, C=C_with_a_flipped_sign)``.
-    """
-    return Corrupted(_model(model), **overrides)
-
-
 # =============================================================== symbolic proof
 def _trig_normal_zero(expr: sp.Expr) -> bool | None:
     """Decide expr == 0 (True/False) by a trigonometric normal form; None: gave up.

@@ -10,6 +10,7 @@ import sympy as sp
 from posforce.blocks import force as force_block
 from posforce.derivation.numeric import NumericModel
 from posforce.verification import identities as ids
+from tests.doubles import corrupted
 
 from . import mutants
 
@@ -54,7 +55,7 @@ def test_inertia_matrix_is_symmetric(M):
 
 
 def test_symmetry_check_rejects_Q_with_one_entry_flipped(M):
-    assert_fails(ids.check_Q_symmetric(ids.corrupted(M, Q=flipped(M.Q, 0, 2))))
+    assert_fails(ids.check_Q_symmetric(corrupted(M, Q=flipped(M.Q, 0, 2))))
 
 
 def test_Q_is_only_semidefinite_in_the_wheel_coordinates(M):
@@ -65,7 +66,7 @@ def test_Q_is_only_semidefinite_in_the_wheel_coordinates(M):
 
 
 def test_semidefinite_check_rejects_Q_with_a_negative_diagonal_entry(M):
-    assert_fails(ids.check_Q_semidefinite(ids.corrupted(M, Q=flipped(M.Q, 0, 0))))
+    assert_fails(ids.check_Q_semidefinite(corrupted(M, Q=flipped(M.Q, 0, 0))))
 
 
 def test_semidefinite_check_rejects_wheels_that_have_inertia(M):
@@ -73,7 +74,7 @@ def test_semidefinite_check_rejects_wheels_that_have_inertia(M):
 
     Q = sp.Matrix(M.Q)
     Q[4, 4] = mc * r**2 / 50  # phi_r no longer massless: null space is only phi_l
-    result = ids.check_Q_semidefinite(ids.corrupted(M, Q=Q))
+    result = ids.check_Q_semidefinite(corrupted(M, Q=Q))
     assert_fails(result)
     assert "found span(phi_l)" in result.detail
 
@@ -87,7 +88,7 @@ def test_equations_of_motion_are_the_euler_lagrange_equations_of_T_minus_V(M):
 def test_euler_lagrange_check_rejects_C_transposed_which_skew_and_power_accept(M):
     # C^T also makes Q_dot - 2C^T skew (C + C^T = Q_dot) and dq^T C^T dq = dq^T C dq,
     # so only the equations of motion themselves see the error.
-    bad = ids.corrupted(M, C=M.C.T)
+    bad = corrupted(M, C=M.C.T)
     assert ids.check_Q_skew(bad).holds
     assert ids.check_power_balance(bad).holds
     assert_fails(ids.check_euler_lagrange(bad))
@@ -100,7 +101,7 @@ def test_inertia_is_skew_compatible_with_the_christoffel_C(M):
 
 
 def test_skew_check_rejects_C_with_a_flipped_sign(M):
-    result = ids.check_Q_skew(ids.corrupted(M, C=flipped(M.C, 0, 2)))
+    result = ids.check_Q_skew(corrupted(M, C=flipped(M.C, 0, 2)))
     assert_fails(result)
     assert result.method == "numeric" and result.residual > 1e-3
 
@@ -112,11 +113,11 @@ def test_energy_rate_equals_the_power_of_the_generalized_forces(M):
 
 
 def test_power_balance_check_rejects_a_model_without_gravity(M):
-    assert_fails(ids.check_power_balance(ids.corrupted(M, D=sp.zeros(*M.D.shape))))
+    assert_fails(ids.check_power_balance(corrupted(M, D=sp.zeros(*M.D.shape))))
 
 
 def test_power_balance_check_rejects_a_scaled_kinetic_energy(M):
-    assert_fails(ids.check_power_balance(ids.corrupted(M, kinetic=2 * M.kinetic)))
+    assert_fails(ids.check_power_balance(corrupted(M, kinetic=2 * M.kinetic)))
 
 
 # --------------------------------------------------------------- nonholonomic platform
@@ -127,7 +128,7 @@ def test_G_spans_the_kernel_of_the_pfaffian_matrix(M):
 
 
 def test_kernel_check_rejects_G_with_a_flipped_yaw_rate(M):
-    result = ids.check_AG_zero(ids.corrupted(M, G=flipped(M.G, 2, 0)))
+    result = ids.check_AG_zero(corrupted(M, G=flipped(M.G, 2, 0)))
     assert_fails(result)
     assert "not zero" in result.detail
 
@@ -139,7 +140,7 @@ def test_platform_inertia_in_auxiliary_velocities_is_positive_definite(M):
 def test_platform_inertia_check_rejects_a_rank_deficient_G(M):
     G = sp.Matrix(M.G)
     G[:, 1] = G[:, 0]
-    assert_fails(ids.check_platform_inertia_definite(ids.corrupted(M, G=G)))
+    assert_fails(ids.check_platform_inertia_definite(corrupted(M, G=G)))
 
 
 def test_R_inverts_the_decoupling_matrix(M):
@@ -149,7 +150,7 @@ def test_R_inverts_the_decoupling_matrix(M):
 
 
 def test_decoupling_check_rejects_R_transposed(M):
-    assert_fails(ids.check_dhGR_identity(ids.corrupted(M, R=M.R.T)))
+    assert_fails(ids.check_dhGR_identity(corrupted(M, R=M.R.T)))
 
 
 # --------------------------------------------------------------- linearizing coordinates
@@ -158,7 +159,7 @@ def test_inertia_in_linearizing_coordinates_is_positive_definite(M):
 
 
 def test_M1_definiteness_check_rejects_a_flipped_diagonal_entry(M):
-    assert_fails(ids.check_M1_definite(ids.corrupted(M, M1=flipped(M.M1, 3, 3))))
+    assert_fails(ids.check_M1_definite(corrupted(M, M1=flipped(M.M1, 3, 3))))
 
 
 def test_linearized_inertia_is_skew_compatible_with_C1(M):
@@ -172,7 +173,7 @@ def test_M1_skew_check_rejects_C1_without_the_T_dot_term(M):
     qdot = M.T * M.dw
     Cw = M.C.xreplace(dict(zip(M.dq, qdot, strict=True)))
     C1_bad = (M.T.T * Cw * M.T).applyfunc(sp.expand)
-    assert_fails(ids.check_M1_skew(ids.corrupted(M, C1=C1_bad)))
+    assert_fails(ids.check_M1_skew(corrupted(M, C1=C1_bad)))
 
 
 # --------------------------------------------------------------- constrained dynamics
@@ -185,7 +186,7 @@ def test_tangent_basis_annihilates_the_constraint_jacobian(M):
 def test_tangent_check_rejects_L_that_moves_the_constrained_joint(M):
     L = sp.Matrix(M.L)
     L[3, 2] = 1
-    assert_fails(ids.check_tangent_orthogonal(ids.corrupted(M, L=L)))
+    assert_fails(ids.check_tangent_orthogonal(corrupted(M, L=L)))
 
 
 def test_reduced_inertia_is_positive_definite(M):
@@ -193,7 +194,7 @@ def test_reduced_inertia_is_positive_definite(M):
 
 
 def test_ML_definiteness_check_rejects_a_flipped_diagonal_entry(M):
-    assert_fails(ids.check_ML_definite(ids.corrupted(M, ML=flipped(M.ML, 2, 2))))
+    assert_fails(ids.check_ML_definite(corrupted(M, ML=flipped(M.ML, 2, 2))))
 
 
 def test_reduced_inertia_is_skew_compatible_with_CL(M):
@@ -205,11 +206,11 @@ def test_reduced_inertia_is_skew_compatible_with_CL(M):
 def test_ML_skew_check_rejects_CL_with_a_flipped_sign(M):
     CL = sp.Matrix(M.CL)
     i, j = next((i, j) for i in range(3) for j in range(3) if sp.expand(CL[i, j]) != 0)
-    assert_fails(ids.check_ML_skew(ids.corrupted(M, CL=flipped(CL, i, j))))
+    assert_fails(ids.check_ML_skew(corrupted(M, CL=flipped(CL, i, j))))
 
 
 def test_ML_skew_check_rejects_a_doubled_CL(M):
-    assert_fails(ids.check_ML_skew(ids.corrupted(M, CL=2 * M.CL)))
+    assert_fails(ids.check_ML_skew(corrupted(M, CL=2 * M.CL)))
 
 
 def test_Z_of_the_force_block_is_a_left_inverse_of_the_constraint_jacobian_transpose(M):
@@ -257,7 +258,7 @@ def test_the_Z_checks_evaluate_the_objects_the_compiled_force_kernel_calls(M, nu
 
     kern = kernels(numeric)
     assert kern.z_m1 is force_block.z_m1
-    assert numeric.jit.force.py_func is numeric.fn.force
+    assert numeric.jit.force.py_func is numeric.fn.force_nb
     calls = []
     real = force_block.z_m1
 
@@ -306,11 +307,11 @@ def test_reduced_model_is_linear_in_the_unknown_parameter(M):
 
 
 def test_regressor_check_rejects_a_scaled_regressor(M):
-    assert_fails(ids.check_regressor(ids.corrupted(M, Y=2 * M.Y)))
+    assert_fails(ids.check_regressor(corrupted(M, Y=2 * M.Y)))
 
 
 def test_regressor_check_rejects_a_known_part_that_hides_the_unknown(M):
-    bad = ids.corrupted(M, known=M.tau_reduced, Y=sp.zeros(*M.Y.shape))
+    bad = corrupted(M, known=M.tau_reduced, Y=sp.zeros(*M.Y.shape))
     result = ids.check_regressor(bad)
     assert_fails(result)
     assert "depend on the unknowns b" in result.detail
@@ -318,7 +319,7 @@ def test_regressor_check_rejects_a_known_part_that_hides_the_unknown(M):
 
 # --------------------------------------------------------------- the machinery
 def test_corrupted_copy_delegates_everything_else(M):
-    bad = ids.corrupted(M, Q=sp.zeros(7, 7))
+    bad = corrupted(M, Q=sp.zeros(7, 7))
     assert bad.Q == sp.zeros(7, 7)
     assert bad.C is M.C and bad.q is M.q
     with pytest.raises(AttributeError):
@@ -345,7 +346,7 @@ def test_run_all_holds_on_the_derived_model_and_formats_a_table(M):
 
 def test_all_hold_and_the_table_report_a_failing_check(M):
     results = [ids.check_Q_symmetric(M), ids.check_Q_symmetric(
-        ids.corrupted(M, Q=flipped(M.Q, 0, 2)))]
+        corrupted(M, Q=flipped(M.Q, 0, 2)))]
     assert not ids.all_hold(results)
     assert "FAILS Q symmetric (1)" in ids.format_results(results)
 
