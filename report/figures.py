@@ -130,6 +130,18 @@ def figure_arm_and_force(runs: dict, out: Path, plt, suffix: str = "") -> Path:
     return _finish(fig, axes, plt, out / f"fig4_joint_and_force_errors{suffix}.png")
 
 
+def dense_series(run, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """A signal at every sample of a run (output grid and dense step samples), sorted."""
+    t, y = np.asarray(run.t, float), np.asarray(run.signals[name], float)
+    dense = getattr(run, "dense", None) or {}
+    if name in dense and len(getattr(run, "dense_t", ())):
+        t = np.concatenate((t, np.asarray(run.dense_t, float)))
+        y = np.concatenate((y, np.asarray(dense[name], float)))
+        order = np.argsort(t, kind="stable")
+        t, y = t[order], y[order]
+    return t, y
+
+
 def figure_estimate(runs: dict, out: Path, plt, suffix: str = "") -> Path | None:
     """Fig. 5: the parameter estimates in time (adaptive case).
 
@@ -147,14 +159,19 @@ def figure_estimate(runs: dict, out: Path, plt, suffix: str = "") -> Path | None
     for case, run in adaptive.items():
         a_hat = run.signals["a_hat"]
         names = list(run.unknowns) or [f"a{i}" for i in range(a_hat.shape[1])]
-        early = run.t <= min(1.0, run.t[-1])
+        # the transient panel from every sample the run has: the output grid and the
+        # solver's accepted steps with their dense midpoints (the 10 ms grid alone
+        # misses most of the start-up swing)
+        t_fine, a_fine = dense_series(run, "a_hat")
+        early = t_fine <= min(1.0, run.t[-1])
         for i in range(a_hat.shape[1]):
             name = names[i] if i < len(names) else f"a{i}"
             colour = colours[(i + 3) % len(colours)]
             unit = PARAMETER_UNITS.get(name, "SI")
             true = float(run.a_true[i]) if i < len(run.a_true) else None
-            for ax, mask in zip(axes[i], (early, slice(None)), strict=True):
-                ax.plot(run.t[mask], a_hat[mask, i], color=colour, ls="-",
+            for ax, (ts, ys) in zip(axes[i], ((t_fine[early], a_fine[early, i]),
+                                              (run.t, a_hat[:, i])), strict=True):
+                ax.plot(ts, ys, color=colour, ls="-",
                         label=f"estimate $\\hat{{{name}}}$" + (f" ({case})" if len(adaptive) > 1
                                                               else ""))
                 if true is not None:

@@ -85,3 +85,22 @@ def test_a_failed_save_leaves_neither_the_figure_nor_a_temporary_file(tmp_path, 
     with pytest.raises(KeyboardInterrupt):
         figures.paper_figures({"nonadaptive": _run([], [])}, tmp_path)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_fig5s_transient_panel_shows_a_swing_between_output_samples(tmp_path, monkeypatch):
+    run = _run(["b"], [6.667])
+    # a solver step between two grid samples where the estimate swings to -900
+    run.dense_t = np.array([0.0151, 0.0152])
+    run.dense = {"a_hat": np.array([[-900.0], [-400.0]])}
+    drawn = {}
+    save = figures._save
+
+    def keep(fig, plt, path):
+        drawn[path.name] = [[ln.get_ydata() for ln in ax.get_lines()] for ax in fig.axes]
+        save(fig, plt, path)
+
+    monkeypatch.setattr(figures, "_save", keep)
+    figures.paper_figures({"adaptive": run}, tmp_path)
+    transient, whole = drawn["fig5_parameter_estimate.png"]
+    assert min(transient[0]) == -900.0  # the dense swing is drawn in the first second
+    assert min(whole[0]) > 0  # the whole-run panel is the output grid
