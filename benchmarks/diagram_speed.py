@@ -11,9 +11,13 @@ Times the paper's 20 s scenario (both cases by default) through
   (d) the compiled engine with the scenario's solver (scipy stepping the compiled
       right-hand side: the default path),
   (e) the compiled engine with the compiled RK45 integrator (method = "RK45"),
+  (f) the compiled engine with method = "auto" (runner.AUTO_METHODS: per case the
+      faster of (d) and (e)),
 and prints right-hand-side evaluations, microseconds per evaluation, integration
-and total wall time, and the ratios to (a).  (a), (c), (d), (e) are alternated
---repeat times and the best of each kept (the machine's noise only adds time).
+and total wall time, the ratios to (a), and issue 8's targets for the integration
+wall time of the compiled engine (met or not).  (a), (c), (d), (e), (f) are
+alternated --repeat times and the best of each kept (the machine's noise only adds
+time).
 
     python benchmarks/diagram_speed.py [--case adaptive|nonadaptive|both] [--with-b]
 """
@@ -116,10 +120,15 @@ def fused_rhs(scenario, diagram):
     return rhs, counter
 
 
+#: issue 8's targets: integration wall time of the 20 s scenario (s), ratio to (a)
+TARGETS = {"adaptive": (0.1, 0.03), "nonadaptive": (0.02, None)}
+
+
 def _bench(sc, case: str, repeat: int, with_b: bool) -> None:
     grid = np.arange(0.0, sc.horizon + 0.5 * sc.output_dt, sc.output_dt)
     diagram = build_diagram(sc, case)
     rk = replace(sc, method="RK45")
+    auto = replace(sc, method="auto")
     best: dict[str, tuple] = {}
 
     def keep(key, label, nfev, integ, total, state):
@@ -132,11 +141,13 @@ def _bench(sc, case: str, repeat: int, with_b: bool) -> None:
 
     simulate(sc, case, progress=False)  # load the compiled engine once (numba's cache)
     simulate(rk, case, progress=False)
+    simulate(auto, case, progress=False)
     for _ in range(repeat):
         for key, label, scen, engine in (
                 ("a", f"python engine, {sc.method}", sc, "python"),
                 ("d", f"compiled engine, {sc.method} (default)", sc, "compiled"),
-                ("e", "compiled engine, compiled RK45", rk, "compiled")):
+                ("e", "compiled engine, compiled RK45", rk, "compiled"),
+                ("f", "compiled engine, method auto", auto, "compiled")):
             t0 = time.perf_counter()
             run = simulate(scen, case, progress=False, engine=engine)
             total = time.perf_counter() - t0
@@ -170,7 +181,7 @@ def _bench(sc, case: str, repeat: int, with_b: bool) -> None:
     print(f"{'path':44s} {'RHS evals':>10s} {'us/eval':>8s} {'integration s':>14s} "
           f"{'total s':>8s} {'integ./(a)':>10s}")
     a_int = best["a"][2]
-    for key in ("a", "b", "c", "d", "e"):
+    for key in ("a", "b", "c", "d", "e", "f"):
         if key not in best:
             continue
         label, nfev, integ, total, _ = best[key]
@@ -179,8 +190,17 @@ def _bench(sc, case: str, repeat: int, with_b: bool) -> None:
               f"{integ / a_int:10.3f}")
     x_a = best["a"][4]
     diffs = ", ".join(f"|x_{k} - x_a| = {np.max(np.abs(best[k][4] - x_a)):.1e}"
-                      for k in ("c", "d", "e", "b") if k in best)
+                      for k in ("c", "d", "e", "f", "b") if k in best)
     print(f"final states: {diffs}")
+    wall_target, ratio_target = TARGETS[case]
+    f_int = best["f"][2]
+    verdict = "met" if f_int <= wall_target else "NOT met"
+    line = (f"target (issue 8): {case} integration with method auto <= {wall_target:g} s: "
+            f"{f_int:.4f} s, {verdict}")
+    if ratio_target is not None:
+        ok = "met" if f_int / a_int <= ratio_target else "NOT met"
+        line += f"; ratio to (a) <= {ratio_target:g}: {f_int / a_int:.3f}, {ok}"
+    print(line)
 
 
 def main() -> int:

@@ -1,8 +1,9 @@
 """Benchmark: cold and warm start-up of the model and the compiled engine, in fresh processes.
 
-cold: an empty cache directory, so the process derives the model with SymPy, writes
-      the generated module, the blocks' kernel module and the diagram's engine
-      module, and numba compiles them; warm: a later process with the same cache,
+cold: empty cache directories (POSFORCE_CACHE_DIR and NUMBA_CACHE_DIR), so the
+      process derives the model with SymPy, writes the generated module, the
+      blocks' kernel module and the diagram's engine module, and numba compiles
+      them; warm: a later process with the same cache,
       which imports the generated modules (never SymPy) and loads every compiled
       function from numba's cache.  Printed: the process's wall time, the time to
       the numeric model, the time to a compiled engine ready to run (both cases),
@@ -35,7 +36,10 @@ PROBE = (
 
 
 def run(cache: str) -> tuple[float, float, float, bool]:
-    env = dict(os.environ, POSFORCE_CACHE_DIR=cache)
+    # both caches empty at first: posforce's generated code and numba's compiled code
+    # (the block laws' cache would otherwise stay in __pycache__ or ~/.cache/numba)
+    env = dict(os.environ, POSFORCE_CACHE_DIR=cache,
+               NUMBA_CACHE_DIR=os.path.join(cache, "numba"))
     t0 = time.perf_counter()
     out = subprocess.run([sys.executable, "-c", PROBE], env=env, check=True,
                          capture_output=True, text=True).stdout.split()

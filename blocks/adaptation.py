@@ -15,13 +15,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .linalg import matvec
 from .ports import Ports, block, f64
 
 
 @njit(cache=True)
 def adaptation_rate(Ys: np.ndarray, Gamma: np.ndarray) -> np.ndarray:
     """The adaptation law (36): a_hat_dot = -Gamma Y^T s (``Ys`` = Y^T s)."""
-    return -Gamma @ Ys
+    return -matvec(Gamma, Ys)
 
 
 @njit(cache=True)

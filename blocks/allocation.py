@@ -14,6 +14,7 @@ from numba import njit
 
 from ..derivation import NumericModel
 from .kernels import fn, kernels, model_kernel
+from .linalg import matvec
 from .ports import Ports, block, f64, vec
 
 EMPTY = np.zeros(0)
@@ -22,7 +23,7 @@ EMPTY = np.zeros(0)
 @njit(cache=True)
 def allocate(u_p: np.ndarray, u_f: np.ndarray, B1inv_JwT: np.ndarray) -> np.ndarray:
     """The allocation (24): u = u_p - B1^-1 J_w^T u_f."""
-    return u_p - B1inv_JwT @ u_f
+    return u_p - matvec(B1inv_JwT, u_f)
 
 
 @model_kernel

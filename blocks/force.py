@@ -29,7 +29,8 @@ from numba import njit
 
 from ..derivation import NumericModel
 from .kernels import fn, kernels, model_kernel
-from .ports import Ports, block, f64, solve, vec
+from .linalg import matmat, matvec, solve, solve_matrix
+from .ports import Ports, block, f64, vec
 
 EMPTY = np.zeros(0)
 
@@ -42,7 +43,7 @@ def z_m1(M1: np.ndarray, Jw: np.ndarray) -> np.ndarray:
     pseudo-inverses.
     """
     try:
-        return solve(Jw @ np.linalg.solve(M1, np.ascontiguousarray(Jw.T)), Jw)
+        return solve_matrix(matmat(Jw, solve_matrix(M1, Jw.T)), Jw)
     except Exception:  # numba catches only Exception: here np.linalg.LinAlgError
         return np.linalg.pinv(Jw @ np.linalg.pinv(M1) @ np.ascontiguousarray(Jw.T)) @ Jw
 
@@ -52,7 +53,7 @@ def force_feedback(ZM1: np.ndarray, w: np.ndarray, dw: np.ndarray, w_d: np.ndarr
                    dw_d: np.ndarray, ddw_d: np.ndarray, K0: np.ndarray,
                    K1: np.ndarray) -> np.ndarray:
     """The feedback part of (26): v = Z M1 (w_d_dd - K1 e_w_d - K0 e_w), e_w = w - w_d."""
-    return ZM1 @ (ddw_d - K1 @ (dw - dw_d) - K0 @ (w - w_d))
+    return matvec(ZM1, ddw_d - matvec(K1, dw - dw_d) - matvec(K0, w - w_d))
 
 
 @njit(cache=True)
@@ -60,7 +61,7 @@ def force_law(v: np.ndarray, lambda_d: np.ndarray, Kf: np.ndarray,
               lambda_h: np.ndarray) -> np.ndarray:
     """The force controller (26): u_f = v + lambda_d - K_f e_lambda, e_lambda = lambda_h - lambda_d.
     """
-    return v + lambda_d - Kf @ (lambda_h - lambda_d)
+    return v + lambda_d - matvec(Kf, lambda_h - lambda_d)
 
 
 @njit(cache=True)
@@ -72,9 +73,9 @@ def force_law_exact(v: np.ndarray, lambda_d: np.ndarray, Kf: np.ndarray,
     lambda_h(u_f) = lam_free + lam_gain u_p + S u_f and S = -lam_gain B1^-1 J_w^T
     (allocation (24)); i.e. (I + K_f S) u_f = v + lambda_d - K_f (lambda_p - lambda_d).
     """
-    S = -lam_gain @ B1inv_JwT
-    lam_p = lam_free + lam_gain @ u_p
-    return solve(np.eye(len(v)) + Kf @ S, force_law(v, lambda_d, Kf, lam_p))
+    S = -matmat(lam_gain, B1inv_JwT)
+    lam_p = lam_free + matvec(lam_gain, u_p)
+    return solve(np.eye(len(v)) + matmat(Kf, S), force_law(v, lambda_d, Kf, lam_p))
 
 
 def force_ports(k: int, na: int, loop: str, adaptive: bool) -> Ports:

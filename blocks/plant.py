@@ -30,7 +30,8 @@ from numba import njit
 
 from ..derivation import NumericModel
 from .kernels import fn, kernels, model_kernel
-from .ports import Ports, block, f64, solve, vec
+from .linalg import matmat, matvec, solve, solve_matrix
+from .ports import Ports, block, f64, vec
 
 EMPTY = np.zeros(0)
 
@@ -38,7 +39,7 @@ EMPTY = np.zeros(0)
 @njit(cache=True)
 def contact(lam_free: np.ndarray, lam_gain: np.ndarray, u: np.ndarray) -> np.ndarray:
     """The contact force of (23) with stabilization: lambda_h = lam_free + lam_gain u."""
-    return lam_free + lam_gain @ u
+    return lam_free + matvec(lam_gain, u)
 
 
 @njit(cache=True)
@@ -47,8 +48,8 @@ def plant_derivative(dw, u, T, MJ, MB, Mn, lam_free, lam_gain):
     lambda_h - n1), lambda_h = :func:`contact` (the ``M1^-1`` products from the terms)."""
     lam = contact(lam_free, lam_gain, u)
     out = np.empty(T.shape[0] + dw.shape[0])
-    out[:T.shape[0]] = T @ dw
-    out[T.shape[0]:] = MB @ u + MJ @ lam - Mn
+    out[:T.shape[0]] = matvec(T, dw)
+    out[T.shape[0]:] = matvec(MB, u) + matvec(MJ, lam) - Mn
     return out
 
 
@@ -64,14 +65,14 @@ def plant_terms(x, p, alpha, beta):
     rhs[:, :k] = Jw.T
     rhs[:, k:k + 4] = B1
     rhs[:, k + 4] = n1
-    X = np.linalg.solve(M1, rhs)  # M1^-1 [Jw^T B1 n1]
+    X = solve_matrix(M1, rhs)  # M1^-1 [Jw^T B1 n1]
     MJ = np.ascontiguousarray(X[:, :k])
     MB = np.ascontiguousarray(X[:, k:k + 4])
     Mn = np.ascontiguousarray(X[:, k + 4])
-    S = Jw @ MJ
-    stab = Jd + 2.0 * alpha * (Jw @ dw) + beta * beta * phi
-    lam_free = solve(S, Jw @ Mn - stab)
-    lam_gain = -solve(S, Jw @ MB)
+    S = matmat(Jw, MJ)
+    stab = Jd + 2.0 * alpha * matvec(Jw, dw) + beta * beta * phi
+    lam_free = solve(S, matvec(Jw, Mn) - stab)
+    lam_gain = -solve_matrix(S, matmat(Jw, MB))
     return T, MJ, MB, Mn, phi, lam_free, lam_gain
 
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import control as ct
 import numpy as np
-from numba import njit
 
 
 def vec(name: str, n: int) -> list[str]:
@@ -102,14 +101,6 @@ def index(idx) -> slice | np.ndarray:
     if arr.size and np.all(np.diff(arr) == 1):
         return slice(int(arr[0]), int(arr[-1]) + 1)
     return arr
-
-
-@njit(cache=True)
-def solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """np.linalg.solve, with the 1x1 case (one holonomic constraint) as a division."""
-    if A.shape[0] == 1 and A.shape[1] == 1:
-        return b / A[0, 0]
-    return np.linalg.solve(A, b)
 
 
 def f64(value) -> np.ndarray:

@@ -21,6 +21,7 @@ from numba import njit
 
 from ..derivation import NumericModel
 from .kernels import fn, kernels, model_kernel
+from .linalg import matvec, matvec_t, solve
 from .ports import Ports, block, f64
 
 EMPTY = np.zeros(0)
@@ -37,7 +38,8 @@ def sliding_variables(e: np.ndarray, de: np.ndarray, dzeta_d: np.ndarray,
     -------
     (dzeta_r, ddzeta_r, s)
     """
-    return dzeta_d - Lambda @ e, ddzeta_d - Lambda @ de, de + Lambda @ e
+    Le = matvec(Lambda, e)
+    return dzeta_d - Le, ddzeta_d - matvec(Lambda, de), de + Le
 
 
 @njit(cache=True)
@@ -48,7 +50,7 @@ def position_law(known: np.ndarray, Y: np.ndarray, a: np.ndarray, e: np.ndarray,
     ``known + Y a`` is M_L zeta_r_dd + C_L zeta_r_d + D_L written linearly in the
     parameters a (the true values in (25), the estimate a_hat in (35)).
     """
-    return known + Y @ a - Kd @ s - Kp @ e
+    return known + matvec(Y, a) - matvec(Kd, s) - matvec(Kp, e)
 
 
 @njit(cache=True)
@@ -100,12 +102,12 @@ def position_out(t, x, u, P):
     tau = position_law(known, Y, a, e, s, Kp, Kd)
     y = np.zeros(o_ys[1])
     up = np.zeros(o_up[1] - o_up[0])
-    up[channels] = np.linalg.solve(np.ascontiguousarray(LtB1[:, channels]), tau)
+    up[channels] = solve(LtB1[:, channels], tau)
     y[o_up[0]:o_up[1]] = up
     y[o_e[0]:o_e[1]] = e
     y[o_s[0]:o_s[1]] = s
     if adaptive:
-        y[o_ys[0]:o_ys[1]] = Y.T @ s
+        y[o_ys[0]:o_ys[1]] = matvec_t(Y, s)
     return y
 
 

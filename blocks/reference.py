@@ -18,7 +18,8 @@ import numpy as np
 from ..derivation import NumericModel
 from ..errors import IntegrationError
 from .kernels import fn, kernels, model_kernel
-from .ports import Ports, block, f64, solve
+from .linalg import matvec, solve
+from .ports import Ports, block, f64
 
 EMPTY = np.zeros(0)
 
@@ -55,9 +56,9 @@ def reference_out(t, x, u, P):
     w = np.empty(4)
     w[free] = z
     w[cons] = q[cons_q]
-    dw = L @ dz
+    dw = matvec(L, dz)
     Ldot = fn.tangent(q, dw, p)[3]
-    ddw = L @ ddz + Ldot @ dz
+    ddw = matvec(L, ddz) + matvec(Ldot, dz)
     out = np.empty(o_lam[1])
     out[o_z[0]:o_z[1]] = z
     out[o_dz[0]:o_dz[1]] = dz

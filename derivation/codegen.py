@@ -47,8 +47,19 @@ def cache_key(inputs: dict) -> str:
     return hasher.hexdigest()[:20]
 
 
+#: suffix of the numba-oriented variant of every bundle (see :func:`generate_source`)
+NUMBA_SUFFIX = "_nb"
+
+
 def generate_source(bundles: dict, header: str = "") -> str:
-    """Python source for the bundles.
+    """Python source for the bundles, each as two functions over the same expressions.
+
+    ``name`` builds its matrices with ``np.array`` from nested lists (the fastest
+    in Python: NumericModel's API and the verification call it); ``name_nb``
+    (:data:`NUMBA_SUFFIX`) fills them element by element after ``np.zeros`` (only
+    the nonzero entries; ``np.empty`` where every entry is set), which is what
+    numba compiles fast (:func:`posforce.derivation.numeric.jitted_module`):
+    building a small array from a nested list literal costs ~15 times more there.
 
     Parameters
     ----------
@@ -65,40 +76,50 @@ def generate_source(bundles: dict, header: str = "") -> str:
              "import math", "", "import numpy as np", "", "_array = np.array", ""]
     for name, (args, outputs) in bundles.items():
         argnames = ", ".join(a for a, _ in args)
-        lines.append(f"def {name}({argnames}):")
         outputs = [(o[0], o[1], len(o) > 2 and o[2] == "matrix") for o in outputs]
         doc = ", ".join(f"{o} {tuple(m.shape)}" for o, m, _ in outputs)
-        lines.append(f'    """Returns {doc}."""')
+        body: list[str] = []
         used = set().union(*(m.free_symbols for _, m, _ in outputs)) if outputs else set()
         for argname, syms in args:
             names = [s.name if s in used else "_" for s in syms]
             if any(n != "_" for n in names):
-                lines.append(f"    {', '.join(names)}, = {argname}")
+                body.append(f"    {', '.join(names)}, = {argname}")
         exprs = [sp.Matrix(m) for _, m, _ in outputs]
         flat = [entry for m in exprs for entry in m]
         repl, reduced = sp.cse(flat, symbols=sp.numbered_symbols("_c"), order="none")
         for sym, sub in repl:
-            lines.append(f"    {sym} = {printer.doprint(sub)}")
+            body.append(f"    {sym} = {printer.doprint(sub)}")
         pos = 0
+        lists: list[str] = []
+        fills: list[str] = []
         results = []
         for (oname, _, as_matrix), m in zip(outputs, exprs, strict=True):
             rows, cols = m.shape
-            entries = [
-                printer.doprint(e) if e != 0 else "0.0" for e in reduced[pos: pos + rows * cols]
-            ]
+            cells = reduced[pos: pos + rows * cols]
+            entries = [printer.doprint(e) if e != 0 else "0.0" for e in cells]
             pos += rows * cols
-            if cols == 1 and not as_matrix:
-                body = ", ".join(entries)
-                lines.append(f"    {oname} = _array([{body}], dtype=np.float64)")
+            vector = cols == 1 and not as_matrix
+            if vector:
+                lists.append(f"    {oname} = _array([{', '.join(entries)}], dtype=np.float64)")
             else:
-                body = ", ".join(
+                rows_src = ", ".join(
                     "[" + ", ".join(entries[i * cols:(i + 1) * cols]) + "]" for i in range(rows)
                 )
-                lines.append(f"    {oname} = _array([{body}], dtype=np.float64)")
+                lists.append(f"    {oname} = _array([{rows_src}], dtype=np.float64)")
+            dense = all(e != 0 for e in cells)
+            shape = f"{rows}" if vector else f"({rows}, {cols})"
+            fills.append(f"    {oname} = np.{'empty' if dense else 'zeros'}({shape})")
+            for n, (cell, entry) in enumerate(zip(cells, entries, strict=True)):
+                if cell != 0:
+                    at = f"{n}" if vector else f"{n // cols}, {n % cols}"
+                    fills.append(f"    {oname}[{at}] = {entry}")
             results.append(oname)
-        lines.append(f"    return {', '.join(results)}" + ("," if len(results) == 1 else ""))
-        lines.append("")
-        lines.append("")
+        ret = f"    return {', '.join(results)}" + ("," if len(results) == 1 else "")
+        lines += [f"def {name}({argnames}):", f'    """Returns {doc}."""'] + body + lists
+        lines += [ret, "", ""]
+        lines += [f"def {name}{NUMBA_SUFFIX}({argnames}):",
+                  f'    """{name}, filled element by element (for numba): {doc}."""']
+        lines += body + fills + [ret, "", ""]
     return "\n".join(lines)
 
 

@@ -3,7 +3,8 @@
 Importing this module does not import SymPy; only a cache miss does.  The
 generated functions exist twice over the same source file: as Python
 (``NumericModel.fn``) and compiled by numba (``NumericModel.jit``, each function
-``njit(cache=True)`` of the same code object, so numba's on-disk cache sits next
+``njit(cache=True)`` of its ``_nb`` variant -- the same expressions, arrays filled
+element by element -- in the same file, so numba's on-disk cache sits next
 to the generated module in the cache directory and is invalidated with it: a new
 derivation is a new file).  Importing this module does not import numba either.
 """
@@ -53,9 +54,12 @@ def generated_module(inputs: ModelInputs | None = None) -> ModuleType:
 def jitted_module(inputs: ModelInputs | None = None) -> ModuleType:
     """The generated functions compiled by numba (``njit(cache=True)``), as a module.
 
-    The module is registered in ``sys.modules`` (as ``_posforce_jit_<key>``) so that
-    numba-compiled code elsewhere (:mod:`posforce.blocks.kernels`) can import its
-    functions; each compiles on its first call, or loads from numba's cache.
+    ``module.plant`` is the compiled ``plant_nb`` of the generated module: the same
+    expressions as ``plant``, with its matrices filled element by element
+    (:func:`posforce.derivation.codegen.generate_source`).  The module is registered
+    in ``sys.modules`` (as ``_posforce_jit_<key>``) so that numba-compiled code
+    elsewhere (:mod:`posforce.blocks.kernels`) can import its functions; each compiles
+    on its first call, or loads from numba's cache.
     """
     import sys
 
@@ -66,9 +70,13 @@ def jitted_module(inputs: ModelInputs | None = None) -> ModuleType:
     if name in _JIT:
         return _JIT[name]
     module = ModuleType(name, f"numba-compiled functions of {source.__name__}")
+    suffix = codegen.NUMBA_SUFFIX
     for attr, value in vars(source).items():
-        if callable(value) and getattr(value, "__module__", None) == source.__name__:
-            setattr(module, attr, njit(cache=True)(value))
+        if (callable(value) and getattr(value, "__module__", None) == source.__name__
+                and attr.endswith(suffix)):
+            # a dispatcher compiles on its first call: bundles no compiled code calls
+            # (energy, generalized, ...) are never compiled
+            setattr(module, attr[:-len(suffix)], njit(cache=True)(value))
     module.SOURCE = source
     sys.modules[name] = module
     _JIT[name] = module

@@ -52,12 +52,105 @@ def _gather(idx: np.ndarray, name: str, consts: list[str]) -> str:
         return "EMPTY"
     if np.all(np.diff(idx) == 1):
         return f"y[{int(idx[0])}:{int(idx[-1]) + 1}]"
-    consts.append(f"{name} = np.array({idx.tolist()!r}, dtype=np.int64)")
+    line = f"{name} = np.array({idx.tolist()!r}, dtype=np.int64)"
+    if line not in consts:  # the rhs and the output function gather the same inputs
+        consts.append(line)
     return f"y[{name}]"
 
 
-def engine_source(diagram: Diagram, compiled: CompiledDiagram) -> tuple[str, list]:
-    """The engine module's text and the blocks' ``pack`` functions (system order)."""
+class ParameterLayout:
+    """Where the blocks' parameters live: floats in one flat array, the rest in the text.
+
+    A block's ``pack(params)`` is a tuple of port bounds, flags, index arrays and
+    float arrays or scalars (gains, the model's parameter vector, the plant's memo
+    and the reference's warm start).  The float data of all blocks is laid end to end
+    in ``theta`` (float64); the engine's text rebuilds each block's tuple from views
+    of ``theta`` and from the structure, written as literals and constant arrays:
+    ``source[i]`` is block i's tuple as source.  A call from Python then passes two
+    flat arrays (no nested tuple to type), and new gains are new values in ``theta``,
+    not a new text (no recompilation).
+    """
+
+    def __init__(self, packs: list[tuple], consts: list[str]):
+        self.size = 0
+        self._consts = consts
+        self._const_names: dict[str, str] = {}
+        self.source = [self._walk(P) for P in packs]
+        self.structure = self._structure(packs)
+
+    def _walk(self, item) -> str:
+        if isinstance(item, tuple):
+            return "(" + "".join(f"{self._walk(v)}, " for v in item) + ")"
+        if isinstance(item, (bool, np.bool_)):
+            return repr(bool(item))
+        if isinstance(item, (int, np.integer)):
+            return repr(int(item))
+        if isinstance(item, (float, np.floating)):
+            self.size += 1
+            return f"theta[{self.size - 1}]"
+        if isinstance(item, np.ndarray) and item.dtype == np.float64:
+            a, self.size = self.size, self.size + item.size
+            view = f"theta[{a}:{self.size}]"
+            return view if item.ndim == 1 else f"{view}.reshape({item.shape!r})"
+        if isinstance(item, np.ndarray) and item.dtype.kind in "iub":
+            text = f"np.array({item.tolist()!r}, dtype=np.{item.dtype.name})"
+            if text not in self._const_names:
+                self._const_names[text] = f"S{len(self._const_names)}"
+                self._consts.append(f"{self._const_names[text]} = {text}")
+            return self._const_names[text]
+        raise TypeError(f"a kernel parameter of type {type(item).__name__} "
+                        f"({getattr(item, 'dtype', '')}) has no place in the engine")
+
+    @staticmethod
+    def _structure(packs) -> list:
+        """Everything but the float values: what a new ``theta`` must not change."""
+
+        def shape(item):
+            if isinstance(item, tuple):
+                return tuple(shape(v) for v in item)
+            if isinstance(item, np.ndarray):
+                if item.dtype == np.float64:
+                    return ("f64", item.shape)
+                return (item.dtype.name, item.shape, item.tobytes())
+            if isinstance(item, (float, np.floating)):
+                return "float"
+            return (type(item).__name__, item)
+
+        return [shape(P) for P in packs]
+
+    def theta(self, packs: list[tuple]) -> np.ndarray:
+        """The flat array of the float data of ``packs`` (of the same structure)."""
+        if self._structure(packs) != self.structure:
+            raise ValueError("the blocks' parameters changed structure (a shape, a flag "
+                             "or an index): build a new engine")
+        out: list[np.ndarray] = []
+
+        def walk(item):
+            if isinstance(item, tuple):
+                for v in item:
+                    walk(v)
+            elif isinstance(item, np.ndarray) and item.dtype == np.float64:
+                out.append(item.ravel())
+            elif isinstance(item, (float, np.floating)) and not isinstance(item, bool):
+                out.append(np.array([float(item)]))
+
+        for P in packs:
+            walk(P)
+        theta = np.concatenate(out) if out else np.zeros(0)
+        assert theta.size == self.size
+        return np.ascontiguousarray(theta, dtype=np.float64)
+
+
+def parameter_layout(packs: list[tuple], consts: list[str]) -> ParameterLayout:
+    """The :class:`ParameterLayout` of the blocks' parameter tuples (constants go to
+    ``consts``, as source lines)."""
+    return ParameterLayout(packs, consts)
+
+
+def engine_source(diagram: Diagram, compiled: CompiledDiagram
+                  ) -> tuple[str, list, ParameterLayout]:
+    """The engine module's text, the blocks' ``pack`` functions (system order) and the
+    layout of their parameters in the flat array ``theta``."""
     subs = compiled.system.syslist
     missing = [s.name for s in subs if getattr(s, "kernel", None) is None]
     if missing:
@@ -83,16 +176,26 @@ def engine_source(diagram: Diagram, compiled: CompiledDiagram) -> tuple[str, lis
             u = f"np.ascontiguousarray({uv})" if uv != "EMPTY" else "EMPTY"
             ys = b["y"]
             u_out = u if b["feedthrough"] else "EMPTY"
-            lines.append(f"    y[{ys.start}:{ys.stop}] = {alias(out)}(t, {xv}, {u_out}, P[{i}])")
+            lines.append(f"    y[{ys.start}:{ys.stop}] = {alias(out)}(t, {xv}, {u_out}, P{i})")
             if with_updates and upd is not None:
-                updates.append(f"    dx[{xs.start}:{xs.stop}] = {alias(upd)}(t, {xv}, {u}, P[{i}])")
+                updates.append(f"    dx[{xs.start}:{xs.stop}] = {alias(upd)}(t, {xv}, {u}, P{i})")
         return lines + ([f"    dx = np.empty({compiled.system.nstates})"] + updates
                         if with_updates else [])
 
-    rhs = (["def rhs(t, x, P):", f"    y = np.empty({compiled.n_outputs})"]
-           + block_lines(compiled.rhs_order, True) + ["    return dx"])
-    outputs = (["def outputs(t, x, P):", f"    y = np.empty({compiled.n_outputs})"]
-               + block_lines(compiled.order, False) + ["    return y"])
+    # the blocks' parameters: floats are views of the flat array theta, the structure
+    # (port bounds, index arrays, flags, shapes) is written into the text
+    packs = [s.kernel[2] for s in subs]
+    layout = parameter_layout([pack(compiled.params) for pack in packs], consts)
+
+    def unpacked(order: list[int]) -> list[str]:
+        return [f"    P{i} = {layout.source[i]}" for i in order]
+
+    rhs = (["def rhs(t, x, theta):", f"    y = np.empty({compiled.n_outputs})"]
+           + unpacked(compiled.rhs_order) + block_lines(compiled.rhs_order, True)
+           + ["    return dx"])
+    outputs = (["def outputs(t, x, theta):", f"    y = np.empty({compiled.n_outputs})"]
+               + unpacked(compiled.order) + block_lines(compiled.order, False)
+               + ["    return y"])
 
     # the tracer: all outputs, V of (27)/(37) with the true model, the drawing points
     idx = compiled.signal_index()
@@ -103,13 +206,13 @@ def engine_source(diagram: Diagram, compiled: CompiledDiagram) -> tuple[str, lis
     q_i, s_i, e_i = (idx[k] for k in ("q", "s", "e"))
     a_i = idx["a_hat"] if adaptive else np.zeros(0, dtype=int)
     trace = [
-        "def trace(ts, xs, P, Kp, a_true, Gamma_inv, p):",
+        "def trace(ts, xs, theta, Kp, a_true, Gamma_inv, p):",
         "    n = ts.shape[0]",
         f"    Y = np.empty((n, {compiled.n_outputs}))",
         "    V = np.empty(n)",
         f"    pts = np.empty((n, {len(DRAWING)}, 3))",
         "    for j in range(n):",
-        "        y = outputs(ts[j], np.ascontiguousarray(xs[j]), P)",
+        "        y = outputs(ts[j], np.ascontiguousarray(xs[j]), theta)",
         "        Y[j] = y",
         f"        q = np.ascontiguousarray({_gather(q_i, 'TQ', consts)})",
         f"        at = {_gather(a_i, 'TA', consts)} - a_true" if adaptive else
@@ -141,8 +244,7 @@ def engine_source(diagram: Diagram, compiled: CompiledDiagram) -> tuple[str, lis
         + ["", "", "rhs = njit(cache=True)(rhs)", "", ""] + outputs
         + ["", "", "outputs = njit(cache=True)(outputs)", "", ""] + trace
         + ["", "", "trace = njit(cache=True)(trace)"] + rk_src) + "\n"
-    packs = [s.kernel[2] for s in subs]
-    return text, packs
+    return text, packs, layout
 
 
 class CompiledEngine:
@@ -151,8 +253,9 @@ class CompiledEngine:
     Attributes
     ----------
     module : the generated, compiled module (``rhs``, ``outputs``, ``trace``,
-        ``rk45_advance``, ``rk45_initial_step``).
-    P : the blocks' kernel parameters (system order), from the merged parameters.
+        ``rk45_advance``).
+    theta : the float data of the blocks' kernel parameters, flat (see
+        :class:`ParameterLayout`); :meth:`set_params` refills it.
     nfev : right-hand-side evaluations through :meth:`rhs` and the integrator.
     """
 
@@ -161,14 +264,17 @@ class CompiledEngine:
 
         self.diagram = diagram
         self.compiled = compiled
-        text, packs = engine_source(diagram, compiled)
+        text, packs, layout = engine_source(diagram, compiled)
         digest = hashlib.sha256(text.encode()).hexdigest()[:20]
         path = codegen.cache_dir() / f"engine_{digest}.py"
         if not path.exists() or path.read_text() != text:
             codegen.write_atomically(path, text)
         self.path = path
         self.module = codegen.load_module(path)
-        self.P = tuple(pack(compiled.params) for pack in packs)
+        self._packs = packs
+        self.layout = layout
+        self.theta = layout.theta([pack(compiled.params) for pack in packs])
+        self._rhs = self.module.rhs
         self.nfev = 0
         self.budget = np.inf
         g = diagram.scenario.gains
@@ -181,25 +287,40 @@ class CompiledEngine:
             np.ascontiguousarray(diagram.model.p, dtype=np.float64))
         self.idx = compiled.signal_index()
 
+    def set_params(self, params: dict) -> None:
+        """New parameter values (python-control's names, e.g. ``force_Kf``), merged over
+        the diagram's: only ``theta`` changes, nothing is compiled again.
+
+        Raises
+        ------
+        ValueError
+            if a value changes the structure (a shape), which needs a new engine.
+        """
+        merged = dict(self.compiled.params, **params)
+        self.theta = self.layout.theta([pack(merged) for pack in self._packs])
+
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
         """The state derivative (for scipy's solvers; counts evaluations)."""
-        from ..errors import BudgetExceeded
-
         self.nfev += 1
         if self.nfev > self.budget:
+            from ..errors import BudgetExceeded
+
             raise BudgetExceeded(f"more than {self.budget:.0f} right-hand-side evaluations "
                                  f"at t = {t:.6g} s")
-        return self.module.rhs(float(t), np.ascontiguousarray(x, dtype=np.float64), self.P)
+        if x.dtype != np.float64 or not x.flags.c_contiguous:
+            x = np.ascontiguousarray(x, dtype=np.float64)
+        return self._rhs(float(t), x, self.theta)
 
     def outputs(self, t: float, x: np.ndarray) -> np.ndarray:
         """All blocks' outputs (system order) at (t, x)."""
-        return self.module.outputs(float(t), np.ascontiguousarray(x, dtype=np.float64), self.P)
+        return self.module.outputs(float(t), np.ascontiguousarray(x, dtype=np.float64),
+                                   self.theta)
 
     def trace(self, ts: np.ndarray, xs: np.ndarray) -> dict[str, np.ndarray]:
         """The recorded signals at the states ``xs`` (n, nstates) at times ``ts``."""
         ts = np.ascontiguousarray(ts, dtype=np.float64)
         xs = np.ascontiguousarray(np.reshape(xs, (len(ts), -1)), dtype=np.float64)
-        ys, V, pts = self.module.trace(ts, xs, self.P, *self._trace_args)
+        ys, V, pts = self.module.trace(ts, xs, self.theta, *self._trace_args)
         return signals_from(ys, self.idx, V, pts)
 
 
@@ -223,5 +344,5 @@ def compiled_engine(diagram: Diagram, compiled: CompiledDiagram | None = None
     return CompiledEngine(diagram, compiled or CompiledDiagram(diagram.system))
 
 
-__all__ = ["CompiledEngine", "DRAWING", "NoKernel", "compiled_engine", "engine_source",
-           "signals_from"]
+__all__ = ["CompiledEngine", "DRAWING", "NoKernel", "ParameterLayout", "compiled_engine",
+           "engine_source", "parameter_layout", "signals_from"]

@@ -39,8 +39,10 @@ def rms(v):
     return np.sqrt(np.sum(v * v) / v.shape[0])
 
 
-def rk45_initial_step(t0, y0, f0, t_bound, rtol, atol, P):
-    """scipy's ``select_initial_step`` for RK45 (Hairer, Norsett, Wanner II.4)."""
+def initial_trial_step(t0, y0, f0, t_bound, rtol, atol):
+    """scipy's ``select_initial_step`` for RK45 (Hairer, Norsett, Wanner II.4), first half:
+    the trial step h0 (the caller evaluates the right-hand side at t0 + h0, then calls
+    :func:`initial_step`; neither calls ``rhs``, so neither links the diagram's code)."""
     interval = abs(t_bound - t0)
     scale = atol + np.abs(y0) * rtol
     d0 = rms(y0 / scale)
@@ -49,8 +51,14 @@ def rk45_initial_step(t0, y0, f0, t_bound, rtol, atol, P):
         h0 = 1e-6
     else:
         h0 = 0.01 * d0 / d1
-    h0 = min(h0, interval)
-    f1 = rhs(t0 + h0, y0 + h0 * f0, P)
+    return min(h0, interval)
+
+
+def initial_step(t0, y0, f0, f1, h0, t_bound, rtol, atol):
+    """The second half of ``select_initial_step``: f1 = rhs(t0 + h0, y0 + h0 f0)."""
+    interval = abs(t_bound - t0)
+    scale = atol + np.abs(y0) * rtol
+    d1 = rms(f0 / scale)
     d2 = rms((f1 - f0) / scale) / h0
     if d1 <= 1e-15 and d2 <= 1e-15:
         h1 = max(1e-6, h0 * 1e-3)
@@ -60,11 +68,12 @@ def rk45_initial_step(t0, y0, f0, t_bound, rtol, atol, P):
 
 
 def rk45_advance(state, y, f, K, t_bound, t_stop, max_steps, rtol, atol, max_state,
-                 budget, P, grid, out_y, peak_t, peak_y):
+                 budget, P, grid, out_y, peak_t, peak_y):  # P: the engine's theta
     """Integrate from ``state[0]`` until ``t_stop`` (or ``max_steps`` accepted steps).
 
     ``state`` = [t, h_abs, nfev, next grid index, number of peak samples, status]
-    (float64, updated in place); ``y``, ``f`` the state and its derivative at t
+    (float64, updated in place; h_abs = 0 at the start: the initial step is chosen as
+    scipy does, with one evaluation); ``y``, ``f`` the state and its derivative at t
     (updated in place); ``K`` the stage work array (7, n).  Grid points reached are
     written into ``out_y``; each accepted step's end point and midpoint into
     ``peak_t``, ``peak_y`` (until they are full: the runner empties them).
@@ -79,6 +88,11 @@ def rk45_advance(state, y, f, K, t_bound, t_stop, max_steps, rtol, atol, max_sta
     npk = int(state[4])
     steps = 0
     status = RUNNING
+    if h_abs <= 0.0:
+        h0 = initial_trial_step(t, y, f, t_bound, rtol, atol)
+        f1 = rhs(t + h0, y + h0 * f, P)
+        nfev += 1
+        h_abs = initial_step(t, y, f, f1, h0, t_bound, rtol, atol)
     while steps < max_steps and t < t_stop:
         min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
         if h_abs < min_step:
@@ -179,4 +193,4 @@ def rk45_advance(state, y, f, K, t_bound, t_stop, max_steps, rtol, atol, max_sta
 
 
 #: the templates the engine module compiles, in order
-TEMPLATES = (rms, rk45_initial_step, rk45_advance)
+TEMPLATES = (rms, initial_trial_step, initial_step, rk45_advance)

@@ -24,7 +24,9 @@ are traced too (``RunResult.dense``): the run's peaks are taken over them as wel
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -55,6 +57,20 @@ MAX_EVALS = 2_000_000
 FLUSH_WALL_S = 0.25
 #: accepted steps the compiled integrator takes before it returns to Python
 CHUNK_STEPS = 256
+#: ``method = "auto"`` on the compiled engine: the solver of each case that integrates
+#: the paper's 20 s scenario fastest (benchmarks/diagram_speed.py).  The nonadaptive
+#: loop is stiff for an explicit method (the stabilized constraint, beta = 10, and the
+#: force loop's gains bound the step: RK45 needs ~5 times LSODA's evaluations); the
+#: adaptive one is not, and the compiled RK45 wins there.  On the python engine
+#: "auto" is LSODA.
+AUTO_METHODS = {"nonadaptive": "LSODA", "adaptive": "RK45"}
+
+
+def resolve_method(method: str, case: str, compiled: bool) -> str:
+    """The solver a run uses: ``method``, or for "auto" the case's (:data:`AUTO_METHODS`)."""
+    if method != "auto":
+        return method
+    return AUTO_METHODS.get(case, "LSODA") if compiled else "LSODA"
 
 
 @dataclass
@@ -129,6 +145,26 @@ def _is_interrupt(exc: BaseException | None) -> bool:
     return False
 
 
+def _hold_sigint():
+    """Hold SIGINT back (Python's default handler only, main thread only): returns the
+    list the held signals go to, or None if nothing was changed."""
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
+        return None
+    held: list[int] = []
+    signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+    return held
+
+
+def _release_sigint(held) -> None:
+    """Undo :func:`_hold_sigint`; a SIGINT that arrived meanwhile is raised now."""
+    if held is None:
+        return
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    if held:
+        raise KeyboardInterrupt
+
+
 def _notice(message: str) -> None:
     print(f"posforce: {message}", file=sys.stderr, flush=True)
 
@@ -163,14 +199,15 @@ class _Stepper:
     and end point.
     """
 
-    def __init__(self, rhs_owner, engine, scenario: Scenario, x0: np.ndarray, grid: np.ndarray):
+    def __init__(self, rhs_owner, engine, scenario: Scenario, x0: np.ndarray, grid: np.ndarray,
+                 method: str):
         self.owner = rhs_owner
         self.engine = engine
         self.grid = grid
         self.horizon = float(scenario.horizon)
         self.rtol, self.atol = float(scenario.rtol), float(scenario.atol)
-        self.method = scenario.method
-        self.compiled_rk = engine is not None and scenario.method == "RK45"
+        self.method = method
+        self.compiled_rk = engine is not None and method == "RK45"
         self.t = 0.0
         self.next_grid = 1
         self.done = False
@@ -178,16 +215,15 @@ class _Stepper:
         if self.compiled_rk:
             m = engine.module
             self.y = np.ascontiguousarray(x0, dtype=np.float64).copy()
-            self.f = m.rhs(0.0, self.y, engine.P)
-            h0 = m.rk45_initial_step(0.0, self.y, self.f, self.horizon, self.rtol, self.atol,
-                                     engine.P)
-            self.state = np.array([0.0, h0, 2.0, 1.0, 0.0, 0.0])
+            self.f = m.rhs(0.0, self.y, engine.theta)
+            # h_abs = 0: rk45_advance chooses the initial step (one evaluation)
+            self.state = np.array([0.0, 0.0, 1.0, 1.0, 0.0, 0.0])
             self.K = np.zeros((7, n))
             self.out_y = np.zeros((grid.size, n))
             self.peak_t = np.zeros(2 * CHUNK_STEPS + 2)
             self.peak_y = np.zeros((2 * CHUNK_STEPS + 2, n))
         else:
-            self.solver = SOLVERS[scenario.method](rhs_owner.rhs, 0.0, x0, self.horizon,
+            self.solver = SOLVERS[method](rhs_owner.rhs, 0.0, x0, self.horizon,
                                                    rtol=self.rtol, atol=self.atol)
             self.min_step = 1e-12 * max(self.horizon, 1.0)
             self.tiny_steps = 0
@@ -208,7 +244,7 @@ class _Stepper:
         gi0 = int(st[3])
         status = e.module.rk45_advance(st, self.y, self.f, self.K, self.horizon, t_stop,
                                        CHUNK_STEPS, self.rtol, self.atol, MAX_STATE,
-                                       float(MAX_EVALS), e.P, self.grid, self.out_y,
+                                       float(MAX_EVALS), e.theta, self.grid, self.out_y,
                                        self.peak_t, self.peak_y)
         self.t = float(st[0])
         gi, npk = int(st[3]), int(st[4])
@@ -287,6 +323,7 @@ def simulate(
     wall0 = time.perf_counter()
     eng = _engine_for(diagram, compiled, engine or getattr(scenario, "engine", "compiled"))
     tracer = eng.trace if eng is not None else Tracer(diagram, compiled)
+    method = resolve_method(scenario.method, case, eng is not None)
     owner = eng if eng is not None else compiled
     horizon = float(scenario.horizon)
     grid = np.arange(0.0, horizon + 0.5 * scenario.output_dt, scenario.output_dt)
@@ -335,100 +372,107 @@ def simulate(
         record_s += time.perf_counter() - t0
         last_flush = time.perf_counter()
 
+    held = None
     try:
-        t0 = time.perf_counter()
-        if eng is not None:  # compile, or load from numba's cache, before the clock runs
-            eng.rhs(0.0, diagram.x0)
-            eng.trace(np.zeros(1), diagram.x0[None, :])
-            eng.nfev = 0
-        compile_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        stepper = _Stepper(owner, eng, scenario, diagram.x0, grid)
-        integration_s += time.perf_counter() - t0
-        seg = 0
-        while not stepper.done:
+        try:
             t0 = time.perf_counter()
-            t_stop = bounds[seg] if seg < len(bounds) else horizon
-            (pts, xs), (kt, kx) = stepper.advance(t_stop)
-            if pts.size:
-                pending_t.append(pts)
-                pending_x.append(xs)
-            if kt.size:
-                peak_t.append(kt)
-                peak_x.append(kx)
+            if eng is not None:  # compile, or load from numba's cache, before the clock runs
+                eng.rhs(0.0, diagram.x0)
+                eng.trace(np.zeros(1), diagram.x0[None, :])
+                eng.nfev = 0
+            compile_s = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            stepper = _Stepper(owner, eng, scenario, diagram.x0, grid, method)
             integration_s += time.perf_counter() - t0
-            crossed = False
-            while seg < len(bounds) and stepper.t >= bounds[seg] - 1e-12:
-                seg += 1
-                crossed = True
-            if crossed or time.perf_counter() - last_flush >= FLUSH_WALL_S:
-                flush()
-                if progress:
-                    _progress(case, stepper.t, horizon, sys.stderr)
-    except KeyboardInterrupt:
-        status, message = "interrupted", "interrupted (Ctrl-C)"
-    except SystemError as exc:
-        # Ctrl-C while a compiled (numba) function runs surfaces as a SystemError whose
-        # context is the KeyboardInterrupt
-        if not _is_interrupt(exc):
-            raise
-        status, message = "interrupted", "interrupted (Ctrl-C)"
-    except BudgetExceeded as exc:
-        status, message = "failed", (f"the integration stalled ({exc}): the closed loop "
-                                     f"diverges or is too stiff for {scenario.method}")
-    except (IntegrationError, np.linalg.LinAlgError) as exc:
-        # the run's own failures and a singular matrix at a diverging state; anything
-        # else is a programming error and propagates
-        status, message = "failed", str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            seg = 0
+            while not stepper.done:
+                t0 = time.perf_counter()
+                t_stop = bounds[seg] if seg < len(bounds) else horizon
+                (pts, xs), (kt, kx) = stepper.advance(t_stop)
+                if pts.size:
+                    pending_t.append(pts)
+                    pending_x.append(xs)
+                if kt.size:
+                    peak_t.append(kt)
+                    peak_x.append(kx)
+                integration_s += time.perf_counter() - t0
+                crossed = False
+                while seg < len(bounds) and stepper.t >= bounds[seg] - 1e-12:
+                    seg += 1
+                    crossed = True
+                if crossed or time.perf_counter() - last_flush >= FLUSH_WALL_S:
+                    flush()
+                    if progress:
+                        _progress(case, stepper.t, horizon, sys.stderr)
+        except KeyboardInterrupt:
+            status, message = "interrupted", "interrupted (Ctrl-C)"
+        except SystemError as exc:
+            # Ctrl-C while a compiled (numba) function runs surfaces as a SystemError whose
+            # context is the KeyboardInterrupt
+            if not _is_interrupt(exc):
+                raise
+            status, message = "interrupted", "interrupted (Ctrl-C)"
+        except BudgetExceeded as exc:
+            status, message = "failed", (f"the integration stalled ({exc}): the closed loop "
+                                         f"diverges or is too stiff for {method}")
+        except (IntegrationError, np.linalg.LinAlgError) as exc:
+            # the run's own failures and a singular matrix at a diverging state; anything
+            # else is a programming error and propagates
+            status, message = "failed", str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        finally:
+            # from here to the recording's end-of-run data a Ctrl-C is held back (and raised
+            # after it): what was integrated is traced, summarized and recorded in any case
+            held = _hold_sigint()
+            if status == "completed":
+                try:
+                    flush()
+                except (KeyboardInterrupt, SystemError) as exc:  # Ctrl-C in the last flush
+                    if not _is_interrupt(exc):
+                        raise
+                    status, message = "interrupted", "interrupted (Ctrl-C)"
+            if status != "completed":
+                # points integrated since the last flush are dropped
+                pending_t.clear(), pending_x.clear(), peak_t.clear(), peak_x.clear()
+            if progress:
+                sys.stderr.write("\n")
+        wall = time.perf_counter() - wall0
+        if ts_all:
+            t = np.concatenate(ts_all)
+            signals = {k: np.concatenate([s[k] for s in sig_all]) for k in sig_all[0]}
+        else:
+            t = np.zeros(0)
+            signals = {}
+        if dense_all:
+            d_t = np.concatenate(dense_t)
+            dense = {k: np.concatenate([s[k] for s in dense_all]) for k in dense_all[0]}
+            keep = d_t <= (t[-1] if t.size else 0.0) + 1e-12  # not beyond what was recorded
+            d_t, dense = d_t[keep], {k: v[keep] for k, v in dense.items()}
+        else:
+            d_t, dense = np.zeros(0), {}
+        nfev = stepper.nfev if "stepper" in locals() else 0
+        extra = {
+            "status": status,
+            "integration_wall_s": round(integration_s, 4),
+            "rhs_evaluations": int(nfev),
+            "trace_wall_s": round(trace_s, 4),
+            "record_wall_s": round(record_s, 4),
+            "compile_wall_s": round(compile_s, 4),
+            "total_wall_s": round(wall, 4),
+            "solver": method + (" (compiled)" if eng is not None and method == "RK45" else "")
+            + (" [auto]" if scenario.method == "auto" else ""),
+            "engine": "compiled" if eng is not None else "python",
+            "force_loop": force_loop or scenario.force_loop,
+        }
+        extra["status"] = status
+        summary = dict(extra)
+        try:
+            if t.size:
+                summary = summarize(t, signals, extra, dense=dense)
+        finally:  # the recording gets its end-of-run data even if Ctrl-C lands here
+            if recorder is not None:
+                recorder.finish(summary)
     finally:
-        if status == "completed":
-            try:
-                flush()
-            except (KeyboardInterrupt, SystemError) as exc:  # Ctrl-C in the last flush
-                if not _is_interrupt(exc):
-                    raise
-                status, message = "interrupted", "interrupted (Ctrl-C)"
-        if status != "completed":
-            # points integrated since the last flush are dropped
-            pending_t.clear(), pending_x.clear(), peak_t.clear(), peak_x.clear()
-        if progress:
-            sys.stderr.write("\n")
-    wall = time.perf_counter() - wall0
-    if ts_all:
-        t = np.concatenate(ts_all)
-        signals = {k: np.concatenate([s[k] for s in sig_all]) for k in sig_all[0]}
-    else:
-        t = np.zeros(0)
-        signals = {}
-    if dense_all:
-        d_t = np.concatenate(dense_t)
-        dense = {k: np.concatenate([s[k] for s in dense_all]) for k in dense_all[0]}
-        keep = d_t <= (t[-1] if t.size else 0.0) + 1e-12  # not beyond what was recorded
-        d_t, dense = d_t[keep], {k: v[keep] for k, v in dense.items()}
-    else:
-        d_t, dense = np.zeros(0), {}
-    nfev = stepper.nfev if "stepper" in locals() else 0
-    extra = {
-        "status": status,
-        "integration_wall_s": round(integration_s, 4),
-        "rhs_evaluations": int(nfev),
-        "trace_wall_s": round(trace_s, 4),
-        "record_wall_s": round(record_s, 4),
-        "compile_wall_s": round(compile_s, 4),
-        "total_wall_s": round(wall, 4),
-        "solver": scenario.method + (" (compiled)" if eng is not None and
-                                     scenario.method == "RK45" else ""),
-        "engine": "compiled" if eng is not None else "python",
-        "force_loop": force_loop or scenario.force_loop,
-    }
-    extra["status"] = status
-    summary = dict(extra)
-    try:
-        if t.size:
-            summary = summarize(t, signals, extra, dense=dense)
-    finally:  # the recording gets its end-of-run data even if Ctrl-C lands here
-        if recorder is not None:
-            recorder.finish(summary)
+        _release_sigint(held)
     return RunResult(case=case, t=t, signals=signals, summary=summary, status=status,
                      message=message, extra=extra, unknowns=list(scenario.unknowns),
                      a_true=[float(v) for v in diagram.a_true], dense_t=d_t, dense=dense,
@@ -444,4 +488,5 @@ def desired_path(scenario: Scenario, n: int = 1000) -> np.ndarray:
     return z[:, :2]
 
 
-__all__ = ["RunResult", "SOLVERS", "Tracer", "build_diagram", "desired_path", "simulate"]
+__all__ = ["AUTO_METHODS", "RunResult", "SOLVERS", "Tracer", "build_diagram", "desired_path",
+           "resolve_method", "simulate"]

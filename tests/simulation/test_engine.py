@@ -72,14 +72,35 @@ def test_a_wrong_gain_in_the_compiled_engine_is_caught(scenario):
     """The comparison above can fail: the engine's parameters are its own arguments."""
     d = build_diagram(scenario, "nonadaptive")
     eng = compiled_engine(d)
-    i = [s.name for s in d.system.syslist].index("position")
-    P = list(eng.P)
-    P[i] = P[i][:3] + (1.01 * P[i][3],) + P[i][4:]  # K_p one per cent off
-    eng.P = tuple(P)
+    eng.set_params({"pos_Kp": 1.01 * eng.compiled.params["pos_Kp"]})  # one per cent off
     x = d.x0.copy()
     x[7:11] = 0.5
     want = d.system._rhs(0.5, x, np.zeros(0))
     assert np.max(np.abs(eng.rhs(0.5, x) - want)) > 1e-6 * np.max(np.abs(want))
+
+
+def test_new_gains_are_new_values_of_theta_not_a_new_compilation(scenario):
+    """A sweep over K_f: the same engine text and compiled rhs, the python-control answer
+    with the new gain; a change of shape is refused."""
+    d = build_diagram(scenario, "nonadaptive")
+    eng = compiled_engine(d)
+    x = d.x0.copy()
+    x[7:11] = 0.3
+    eng.rhs(0.2, x)
+    signatures = len(eng.module.rhs.signatures)
+    for kf in (0.5, 2.0, 7.0):
+        params = {"force_Kf": np.array([[kf]])}
+        eng.set_params(params)
+        again = compiled_engine(d)
+        assert again.path == eng.path
+        d.system._update_params(params)  # python-control's own way to new parameters
+        want = d.system._rhs(0.2, x, np.zeros(0))
+        got = eng.rhs(0.2, x)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.max(np.abs(want)))
+    assert len(eng.module.rhs.signatures) == signatures
+    assert "theta" in eng.path.read_text() and "force_Kf" not in eng.path.read_text()
+    with pytest.raises(ValueError, match="structure"):
+        eng.set_params({"pos_Kp": np.eye(2)})
 
 
 def test_the_compiled_integrator_steps_as_scipys_rk45(scenario):
@@ -219,9 +240,9 @@ def test_a_second_process_loads_the_compiled_engine_from_the_cache():
     run()  # compiles what is not cached yet
     second = run()
     assert second["misses"] == 0, second
-    # the engine's entry points (rhs, trace, the integrator) load from the cache; the
-    # kernels and laws they call are linked into them and are not compiled again
-    assert second["hits"] >= 4, second
+    # the engine's entry points (rhs, trace, the integrator rk45_advance) load from the
+    # cache; the kernels and laws they call are linked into them and are not compiled again
+    assert second["hits"] >= 3, second
 
 
 def test_peaks_do_not_grow_when_the_output_grid_is_ten_times_finer():
@@ -281,3 +302,78 @@ def test_the_compiled_schedule_is_the_python_one(scenario):
     names = [c.blocks[i]["name"] for i in c.rhs_order]
     assert names.index("plant") < names.index("position") < names.index("allocation")
     assert "contact" not in names and "rhs = njit(cache=True)(rhs)" in text
+
+
+def _variant_mismatches(fn, model, rng) -> list[str]:
+    """The generated bundles whose numba variant (``name_nb``, what the compiled kernels
+    call) differs from the Python function (what the verification checks) at random
+    points; run as Python, the variant is the very code numba compiles."""
+    import inspect
+
+    sizes = {"q": 7, "dq": 7, "ddq": 7, "dw": 4, "zr_d": 3, "zr_dd": 3}
+    bad = []
+    for name in sorted(n[:-3] for n in vars(fn) if n.endswith("_nb")):
+        for _ in range(3):
+            args = [model.p if a == "p" else rng.uniform(-1.0, 1.0, sizes[a])
+                    for a in inspect.signature(getattr(fn, name)).parameters]
+            want = getattr(fn, name)(*args)
+            got = getattr(fn, name + "_nb")(*args)
+            if len(got) != len(want) or not all(
+                    g.shape == w.shape and np.allclose(g, w, rtol=1e-13, atol=1e-13)
+                    for g, w in zip(got, want, strict=True)):
+                bad.append(name)
+                break
+    return bad
+
+
+def test_the_numba_variant_of_every_generated_function_equals_the_python_one(scenario):
+    model = build_diagram(scenario, "adaptive").model
+    rng = np.random.default_rng(5)
+    assert _variant_mismatches(model.fn, model, rng) == []
+    assert model.jit.plant.py_func is model.fn.plant_nb  # what the kernels call
+
+
+def test_a_wrong_entry_in_a_numba_variant_is_caught(scenario, monkeypatch):
+    model = build_diagram(scenario, "adaptive").model
+    real = model.fn.plant_nb
+
+    def mutant(q, dw, p):
+        T, M1, *rest = real(q, dw, p)
+        M1 = M1.copy()
+        M1[3, 3] *= 1.0 + 1e-9
+        return (T, M1, *rest)
+
+    monkeypatch.setattr(model.fn, "plant_nb", mutant)
+    assert _variant_mismatches(model.fn, model, np.random.default_rng(5)) == ["plant"]
+
+
+def test_a_run_compiles_no_bundle_that_compiled_code_does_not_call(scenario):
+    import re
+
+    from posforce.blocks.kernels import kernel_source
+
+    s = replace(scenario, horizon=0.05, segments=1)
+    run = simulate(s, "adaptive", progress=False)
+    assert run.engine == "compiled"
+    d = build_diagram(s, "adaptive")
+    jit = d.model.jit
+    # what compiled code calls: the kernels' fn.<bundle> and the tracer's drawing points
+    called = set(re.findall(r"\bfn\.(\w+)\(", kernel_source(d.model)))
+    assert called == {"plant", "position", "force", "allocation", "zeta", "tangent", "reduced"}
+    assert f"from {jit.__name__} import drawing" in compiled_engine(d).path.read_text()
+    # the others are dispatchers that were never compiled (numba compiles on first call)
+    for name in ("energy", "generalized", "linearized", "platform", "kinematics"):
+        assert getattr(jit, name).signatures == [], name
+
+
+def test_method_auto_picks_the_compiled_rk45_only_where_it_is_faster(scenario):
+    s = replace(scenario, horizon=0.1, segments=1, method="auto")
+    assert runner.AUTO_METHODS == {"nonadaptive": "LSODA", "adaptive": "RK45"}
+    adaptive = simulate(s, "adaptive", progress=False)
+    assert adaptive.summary["solver"] == "RK45 (compiled) [auto]"
+    assert simulate(s, "nonadaptive", progress=False).summary["solver"] == "LSODA [auto]"
+    slow = simulate(s, "adaptive", progress=False, engine="python")
+    assert slow.summary["solver"] == "LSODA [auto]"
+    rk = simulate(replace(s, method="RK45"), "adaptive", progress=False)
+    np.testing.assert_array_equal(rk.signals["q"], adaptive.signals["q"])
+    assert scenario_from_dict({"simulation": {"method": "auto"}}).method == "auto"
