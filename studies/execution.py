@@ -316,6 +316,7 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
         outcome.counts = store.counts()
         return outcome
 
+    import dask
     import distributed
 
     _quiet_logs()
@@ -331,9 +332,13 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
                                  f"({_one_line(exc)})") from None
         else:
             n = workers or default_workers()
-            cluster = distributed.LocalCluster(
-                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                silence_logs=logging.CRITICAL)
+            # the workers' statistical profiler samples the running task's stack every
+            # 10 ms (holding the GIL): it costs ~20 % of a point here, and this cluster
+            # has no dashboard to show its profiles
+            with dask.config.set({"distributed.worker.profile.enabled": False}):
+                cluster = distributed.LocalCluster(
+                    n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                    silence_logs=logging.CRITICAL)
             client = distributed.Client(cluster)
         client.register_plugin(ModelWarmup(todo[0].scenario_text, todo[0].label,
                                            tuple(sorted({p.case for p in todo})),
