@@ -332,10 +332,13 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
                                  f"({_one_line(exc)})") from None
         else:
             n = workers or default_workers()
-            # the workers' statistical profiler samples the running task's stack every
-            # 10 ms (holding the GIL): it costs ~20 % of a point here, and this cluster
-            # has no dashboard to show its profiles
-            with dask.config.set({"distributed.worker.profile.enabled": False}):
+            # quiet workers: the statistical profiler samples the running task's stack
+            # every 10 ms (holding the GIL; ~20 % of a point here, and this cluster has
+            # no dashboard to show it), and the system and memory monitors wake the
+            # worker's event loop every 0.5 s and 0.1 s by default
+            with dask.config.set({"distributed.worker.profile.enabled": False,
+                                  "distributed.admin.system-monitor.interval": "5s",
+                                  "distributed.worker.memory.monitor-interval": "1s"}):
                 cluster = distributed.LocalCluster(
                     n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
                     silence_logs=logging.CRITICAL)
