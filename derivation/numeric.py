@@ -175,12 +175,6 @@ class NumericModel:
     def M1(self, q) -> np.ndarray:
         return self.fn.force(q, self.p)[0]
 
-    def Z(self, q) -> np.ndarray:
-        """Z = (J M1^-1 J^T)^-1 J M1^-1 of (23) (k x 4)."""
-        M1, Jw = self.fn.force(q, self.p)[:2]
-        X = np.linalg.solve(M1, Jw.T)  # M1^-1 J^T
-        return np.linalg.solve(Jw @ X, X.T)
-
     # ----------------------------------------------- constraint surface
     def solve_constrained(self, q, tol: float = 1e-12, iters: int = 50) -> np.ndarray:
         """q with its constrained coordinates moved onto phi(q_r) = 0 (Newton).

@@ -53,6 +53,12 @@ class BudgetExceeded(IntegrationError):
     """More right-hand-side evaluations than the run's budget allows (a stalled integration)."""
 
 
+class SweepInterrupted(PosforceError):
+    """A sweep was stopped by Ctrl-C; the finished rows are on disk."""
+
+    exit_code = EXIT_INTERRUPTED
+
+
 class RecordingError(PosforceError):
     """A recording cannot be written, read or checked."""
 
@@ -68,5 +74,5 @@ class RendererUnavailable(SnapshotError):
 __all__ = [
     "EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_INTERRUPTED", "AlgebraicLoopError",
     "BudgetExceeded", "IntegrationError", "ModelError", "PosforceError", "RecordingError",
-    "RendererUnavailable", "ScenarioError", "SnapshotError", "UsageError",
+    "RendererUnavailable", "ScenarioError", "SnapshotError", "SweepInterrupted", "UsageError",
 ]

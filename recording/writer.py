@@ -20,19 +20,17 @@ from __future__ import annotations
 import json
 import math
 import os
-import signal
 import socket
 import sys
-import threading
 import uuid
 from collections.abc import Callable, Mapping
-from contextlib import contextmanager
 from pathlib import Path
 from urllib.parse import urlsplit
 
 import numpy as np
 import rerun as rr
 
+from ..interrupts import sigint_deferred
 from .blueprint import build_blueprint
 from .schema import (
     _PALETTE,
@@ -50,30 +48,6 @@ from .schema import (
     jsonable,
 )
 from .world import World
-
-
-@contextmanager
-def _sigint_deferred():
-    """Hold a SIGINT back until the block is done, then raise KeyboardInterrupt.
-
-    Only in the main thread and only when Python's default handler is installed
-    (someone else's handler is left alone).
-    """
-    if (
-        threading.current_thread() is not threading.main_thread()
-        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
-    ):
-        yield
-        return
-    caught: list[int] = []
-    signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-    if caught:
-        raise KeyboardInterrupt
-
 
 # --------------------------------------------------------------------------- files
 
@@ -234,7 +208,7 @@ class Recorder:
             # once they are consistent (a RecordingStream interrupted inside its
             # constructor has no ``inner`` and fails again when collected); what was set
             # up is then taken down and the file removed
-            with _sigint_deferred():
+            with sigint_deferred():
                 self._open(case, params, spawn, connect)
         except BaseException:
             self._discard()
@@ -379,7 +353,7 @@ class Recorder:
             raise ValueError("segment times go backwards")
         sig = {k: _as_2d(k, v, n) for k, v in signals.items() if v is not None and k in _RECORDED}
         # a Ctrl-C arriving while the segment is sent takes effect once it is on disk
-        with _sigint_deferred():
+        with sigint_deferred():
             if not self._created:
                 self._attach()
             self._send(t, sig)
@@ -427,7 +401,7 @@ class Recorder:
         if self._closed:
             raise RuntimeError(f"recording {self.path} is closed")
         data = dict(extra or {})
-        with _sigint_deferred():
+        with sigint_deferred():
             self.rec.log(
                 "/meta/extra",
                 rr.TextDocument(json.dumps(jsonable(data), indent=1), media_type="text/plain"),
@@ -447,7 +421,7 @@ class Recorder:
         if self._closed:
             return
         self._closed = True
-        with _sigint_deferred():
+        with sigint_deferred():
             if self._created:
                 try:
                     self._flush(timeout_sec=10.0)

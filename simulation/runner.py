@@ -24,9 +24,7 @@ are traced too (``RunResult.dense``): the run's peaks are taken over them as wel
 
 from __future__ import annotations
 
-import signal
 import sys
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -37,10 +35,11 @@ from scipy import integrate
 from ..blocks.ports import as_matrix
 from ..blocks.position import lyapunov
 from ..errors import BudgetExceeded, IntegrationError
+from ..interrupts import hold_sigint, release_sigint
 from .diagram import Diagram, build_diagram
 from .evaluate import CompiledDiagram
 from .metrics import summarize
-from .scenario import Scenario
+from .scenario import Scenario, check_limits
 
 SOLVERS = {
     "RK45": integrate.RK45, "RK23": integrate.RK23, "DOP853": integrate.DOP853,
@@ -143,26 +142,6 @@ def _is_interrupt(exc: BaseException | None) -> bool:
             return False
         exc = exc.__cause__ or exc.__context__
     return False
-
-
-def _hold_sigint():
-    """Hold SIGINT back (Python's default handler only, main thread only): returns the
-    list the held signals go to, or None if nothing was changed."""
-    if (threading.current_thread() is not threading.main_thread()
-            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
-        return None
-    held: list[int] = []
-    signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
-    return held
-
-
-def _release_sigint(held) -> None:
-    """Undo :func:`_hold_sigint`; a SIGINT that arrived meanwhile is raised now."""
-    if held is None:
-        return
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    if held:
-        raise KeyboardInterrupt
 
 
 def _notice(message: str) -> None:
@@ -317,7 +296,14 @@ def simulate(
     engine : override of the scenario's engine ("compiled" or "python").
     diagram : a diagram of the scenario's case to run instead of the one
         :func:`build_diagram` assembles (e.g. with a block of one's own).
+
+    Raises
+    ------
+    ScenarioError
+        when a scenario made or changed in Python exceeds a run's limits (files are
+        checked when read).
     """
+    check_limits(scenario, scenario.name or "<scenario>")
     diagram = diagram or build_diagram(scenario, case, force_loop=force_loop)
     compiled = CompiledDiagram(diagram.system)
     wall0 = time.perf_counter()
@@ -332,10 +318,10 @@ def simulate(
     if progress is None:
         progress = sys.stderr.isatty()
 
-    ts_all: list[np.ndarray] = []
-    sig_all: list[dict] = []
-    dense_t: list[np.ndarray] = []
-    dense_all: list[dict] = []
+    # (times, signals) chunks, each appended in one step so that a Ctrl-C between two
+    # statements cannot leave times and signals of different lengths
+    chunks: list[tuple[np.ndarray, dict]] = []
+    dense_chunks: list[tuple[np.ndarray, dict]] = []
     pending_t: list[np.ndarray] = [np.zeros(1)]
     pending_x: list[np.ndarray] = [diagram.x0.copy()[None, :]]
     peak_t: list[np.ndarray] = [np.zeros(1)]
@@ -355,15 +341,13 @@ def simulate(
         pts, pxs = np.concatenate(peak_t), np.concatenate(peak_x)
         pending_t.clear(), pending_x.clear(), peak_t.clear(), peak_x.clear()
         if pts.size:
-            dense_t.append(pts)
-            dense_all.append(tracer(pts, pxs))
+            dense_chunks.append((pts, tracer(pts, pxs)))
         if ts.size == 0:
             trace_s += time.perf_counter() - t0
             return
         sig = tracer(ts, xs)
         trace_s += time.perf_counter() - t0
-        ts_all.append(ts)
-        sig_all.append(sig)
+        chunks.append((ts, sig))
         t0 = time.perf_counter()
         if recorder is not None:
             recorder.log_segment(ts, sig)
@@ -422,7 +406,7 @@ def simulate(
         finally:
             # from here to the recording's end-of-run data a Ctrl-C is held back (and raised
             # after it): what was integrated is traced, summarized and recorded in any case
-            held = _hold_sigint()
+            held = hold_sigint()
             if status == "completed":
                 try:
                     flush()
@@ -436,15 +420,16 @@ def simulate(
             if progress:
                 sys.stderr.write("\n")
         wall = time.perf_counter() - wall0
-        if ts_all:
-            t = np.concatenate(ts_all)
-            signals = {k: np.concatenate([s[k] for s in sig_all]) for k in sig_all[0]}
+        if chunks:
+            t = np.concatenate([c[0] for c in chunks])
+            signals = {k: np.concatenate([c[1][k] for c in chunks]) for k in chunks[0][1]}
         else:
             t = np.zeros(0)
             signals = {}
-        if dense_all:
-            d_t = np.concatenate(dense_t)
-            dense = {k: np.concatenate([s[k] for s in dense_all]) for k in dense_all[0]}
+        if dense_chunks:
+            d_t = np.concatenate([c[0] for c in dense_chunks])
+            dense = {k: np.concatenate([c[1][k] for c in dense_chunks])
+                     for k in dense_chunks[0][1]}
             keep = d_t <= (t[-1] if t.size else 0.0) + 1e-12  # not beyond what was recorded
             d_t, dense = d_t[keep], {k: v[keep] for k, v in dense.items()}
         else:
@@ -463,7 +448,6 @@ def simulate(
             "engine": "compiled" if eng is not None else "python",
             "force_loop": force_loop or scenario.force_loop,
         }
-        extra["status"] = status
         summary = dict(extra)
         try:
             if t.size:
@@ -472,7 +456,7 @@ def simulate(
             if recorder is not None:
                 recorder.finish(summary)
     finally:
-        _release_sigint(held)
+        release_sigint(held)
     return RunResult(case=case, t=t, signals=signals, summary=summary, status=status,
                      message=message, extra=extra, unknowns=list(scenario.unknowns),
                      a_true=[float(v) for v in diagram.a_true], dense_t=d_t, dense=dense,

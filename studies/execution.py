@@ -32,7 +32,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import PosforceError, UsageError
+from ..errors import SweepInterrupted, UsageError
 from .measures import metric_columns
 from .results import ResultStore, axis_cell, result_schema
 from .sweepfile import Point, Sweep, sweep_points
@@ -43,12 +43,6 @@ WARMUP_HORIZON = 0.05
 SWITCH_INTERVAL = 0.0005
 #: what this process has done (a worker's bookkeeping)
 _PROCESS: dict = {"warmups": 0}
-
-
-class SweepInterrupted(PosforceError):
-    """The sweep was stopped (Ctrl-C); the finished rows are on disk."""
-
-    exit_code = 130
 
 
 # ====================================================================== one point

@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -410,7 +411,8 @@ def test_sigint_stops_a_real_run_and_keeps_its_recording(tmp_path):
         assert np.all(np.isfinite(signals[name])), name
     assert meta["extra"]["status"] == "interrupted"
     assert abs(meta["extra"]["t_end"] - t[-1]) < 1e-9
-    assert f"t = {t[-1]:.2f} s" in line
+    said = re.search(r"recorded up to t = ([0-9.]+) s", line)
+    assert said and abs(float(said.group(1)) - t[-1]) <= 0.005 + 1e-9, (line, t[-1])
     assert check_recording(t, signals, meta) == [
         "run status: interrupted",
         f"time ends at {t[-1]:.6g} s, not at the horizon {horizon:.6g} s",

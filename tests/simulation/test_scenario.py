@@ -349,3 +349,12 @@ def test_check_limits_catches_a_scenario_changed_in_python():
     with pytest.raises(ScenarioError, match=r"output_dt = 1e-05: .* more than the limit"):
         check_limits(replace(s, output_dt=1e-5), "code")
     check_limits(replace(s, horizon=MAX_HORIZON, output_dt=0.1))
+
+
+def test_simulate_refuses_a_scenario_changed_in_python_beyond_the_limits():
+    from dataclasses import replace
+
+    from posforce.simulation.runner import simulate
+
+    with pytest.raises(ScenarioError, match=r"\[simulation\] horizon = 1000000000\.0: exceeds"):
+        simulate(replace(paper_scenario(), horizon=1e9), "nonadaptive")
