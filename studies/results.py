@@ -28,6 +28,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..errors import UsageError
+from ..interrupts import sigint_deferred
 from .measures import metric_columns
 from .sweepfile import Point, Sweep
 
@@ -122,9 +123,12 @@ class ResultStore:
             kind = self.schema.field(name).type
             if row[name] is None and pa.types.is_floating(kind):
                 row[name] = math.nan
-        if not self._add(row):
-            return False
-        self.write()
+        # the row in memory and the row on disk are one step: a Ctrl-C during the
+        # write is raised after it, so the count reported never exceeds the file's
+        with sigint_deferred():
+            if not self._add(row):
+                return False
+            self.write()
         return True
 
     def write(self) -> None:
