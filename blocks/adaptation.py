@@ -15,38 +15,44 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .linalg import matvec
 from .ports import Ports, block, f64
 
 
 @njit(cache=True)
-def adaptation_rate(Ys: np.ndarray, Gamma: np.ndarray) -> np.ndarray:
+def adaptation_rate(Ys: np.ndarray, Gamma: np.ndarray,
+                    out: np.ndarray) -> None:
     """The adaptation law (36): a_hat_dot = -Gamma Y^T s (``Ys`` = Y^T s)."""
-    return -matvec(Gamma, Ys)
+    n = Ys.shape[0]
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc -= Gamma[i, j] * Ys[j]
+        out[i] = acc
 
 
 @njit(cache=True)
 def projected(rate: np.ndarray, a_hat: np.ndarray, low: np.ndarray,
-              high: np.ndarray) -> np.ndarray:
+              high: np.ndarray, out: np.ndarray) -> None:
     """The rate with the components frozen that sit at a bound and point outward."""
-    frozen = ((a_hat <= low) & (rate < 0)) | ((a_hat >= high) & (rate > 0))
-    return np.where(frozen, 0.0, rate) if frozen.any() else rate
+    for i in range(rate.shape[0]):
+        frozen = (a_hat[i] <= low[i] and rate[i] < 0) or (a_hat[i] >= high[i] and rate[i] > 0)
+        out[i] = 0.0 if frozen else rate[i]
 
 
-@njit(cache=True)
-def adaptation_out(t, x, u, P):
+@njit(cache=True, _nrt=False)
+def adaptation_out(t, x, u, P, y):
     """The adaptation block's output kernel: the estimate is its state."""
-    return x.copy()
+    for i in range(x.shape[0]):
+        y[i] = x[i]
 
 
-@njit(cache=True)
-def adaptation_upd(t, x, u, P):
+@njit(cache=True, _nrt=False)
+def adaptation_upd(t, x, u, P, dx):
     """The adaptation block's update kernel: (36), projected if bounds are given."""
     Gamma, bounded, low, high = P
-    rate = adaptation_rate(u, Gamma)
+    adaptation_rate(u, Gamma, dx)
     if bounded:
-        return projected(rate, x, low, high)
-    return rate
+        projected(dx, x, low, high, dx)
 
 
 def adaptation_law(n_a: int, Gamma, projection=None, name: str = "adaptation"):
@@ -70,10 +76,14 @@ def adaptation_law(n_a: int, Gamma, projection=None, name: str = "adaptation"):
         return (f64(params["adapt_Gamma"]), bounded, lo, hi)
 
     def updfcn(t, x, u, params):
-        return adaptation_upd(float(t), f64(x), f64(u), pack(params))
+        dx = np.empty(n_a)
+        adaptation_upd(float(t), f64(x), f64(u), pack(params), dx)
+        return dx
 
     def outfcn(t, x, u, params):
-        return adaptation_out(float(t), f64(x), f64(u), pack(params))
+        y = np.empty(n_a)
+        adaptation_out(float(t), f64(x), f64(u), pack(params), y)
+        return y
 
     return block(updfcn, outfcn, name=name, inputs=inp.labels, outputs=out.labels,
                  states=[f"a_hat_state[{i}]" for i in range(n_a)],

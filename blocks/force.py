@@ -29,53 +29,122 @@ from numba import njit
 
 from ..derivation import NumericModel
 from .kernels import fn, kernels, model_kernel
-from .linalg import matmat, matvec, solve, solve_matrix
+from .linalg import matmat, solve, solve_matrix
 from .ports import Ports, block, f64, vec
 
 EMPTY = np.zeros(0)
 
 
+def z_m1_work(k: int, n: int = 4) -> tuple:
+    """The work arrays of :func:`z_m1` for k constraints: J_w^T, M1^-1 J_w^T,
+    J_w M1^-1 J_w^T and the elimination matrices (n x n, k x k)."""
+    return (np.zeros((n, k)), np.zeros((n, k)), np.zeros((k, k)), np.zeros((n, n)),
+            np.zeros((k, k)))
+
+
+def force_exact_work(k: int) -> tuple:
+    """The work arrays of :func:`force_law_exact`: lambda_p, the right-hand side, I + K_f S
+    and its elimination matrix."""
+    return (np.zeros(k), np.zeros(k), np.zeros((k, k)), np.zeros((k, k)))
+
+
+@njit(cache=True, _nrt=True)
+def _z_m1_pinv(M1: np.ndarray, Jw: np.ndarray, JwT: np.ndarray, out: np.ndarray) -> None:
+    """The fallback of :func:`z_m1` for a singular model: (J_w M1^+ J_w^T)^+ J_w.  It
+    allocates, so it is compiled with numba's reference counting even when called from
+    the engine's kernels (which run without)."""
+    out[:, :] = np.linalg.pinv(Jw @ np.linalg.pinv(M1) @ JwT) @ Jw
+
+
 @njit(cache=True)
-def z_m1(M1: np.ndarray, Jw: np.ndarray) -> np.ndarray:
+def z_m1(M1: np.ndarray, Jw: np.ndarray, out: np.ndarray,
+         work: tuple) -> None:
     """Z M1 = (J_w M1^-1 J_w^T)^-1 J_w, with Z of (23) the inertia-weighted inverse of J_w^T.
 
     A singular controller model (an estimate a_hat = 0, say) falls back to
-    pseudo-inverses.
+    pseudo-inverses.  ``work`` is :func:`z_m1_work`.
     """
+    k, n = Jw.shape
+    JwT, X, S, Un, Uk = work
+    for i in range(k):
+        for j in range(n):
+            JwT[j, i] = Jw[i, j]
     try:
-        return solve_matrix(matmat(Jw, solve_matrix(M1, Jw.T)), Jw)
+        solve_matrix(M1, JwT, X, Un)
+        matmat(Jw, X, S)
+        solve_matrix(S, Jw, out, Uk)
     except Exception:  # numba catches only Exception: here np.linalg.LinAlgError
-        return np.linalg.pinv(Jw @ np.linalg.pinv(M1) @ np.ascontiguousarray(Jw.T)) @ Jw
+        _z_m1_pinv(M1, Jw, JwT, out)
+
+
+def z_m1_of(M1: np.ndarray, Jw: np.ndarray) -> np.ndarray:
+    """:func:`z_m1` into a new array (for callers in Python, e.g. the verification; the
+    module's ``z_m1`` is looked up at each call)."""
+    k, n = np.shape(Jw)
+    out = np.empty((k, n))
+    z_m1(f64(M1), f64(Jw), out, z_m1_work(k, n))
+    return out
 
 
 @njit(cache=True)
 def force_feedback(ZM1: np.ndarray, w: np.ndarray, dw: np.ndarray, w_d: np.ndarray,
                    dw_d: np.ndarray, ddw_d: np.ndarray, K0: np.ndarray,
-                   K1: np.ndarray) -> np.ndarray:
+                   K1: np.ndarray, out: np.ndarray) -> None:
     """The feedback part of (26): v = Z M1 (w_d_dd - K1 e_w_d - K0 e_w), e_w = w - w_d."""
-    return matvec(ZM1, ddw_d - matvec(K1, dw - dw_d) - matvec(K0, w - w_d))
+    k, n = ZM1.shape
+    for i in range(k):
+        out[i] = 0.0
+    for r in range(n):
+        acc = ddw_d[r]
+        for j in range(n):
+            acc -= K1[r, j] * (dw[j] - dw_d[j]) + K0[r, j] * (w[j] - w_d[j])
+        for i in range(k):
+            out[i] += ZM1[i, r] * acc
 
 
 @njit(cache=True)
 def force_law(v: np.ndarray, lambda_d: np.ndarray, Kf: np.ndarray,
-              lambda_h: np.ndarray) -> np.ndarray:
+              lambda_h: np.ndarray, out: np.ndarray) -> None:
     """The force controller (26): u_f = v + lambda_d - K_f e_lambda, e_lambda = lambda_h - lambda_d.
     """
-    return v + lambda_d - matvec(Kf, lambda_h - lambda_d)
+    k = v.shape[0]
+    for i in range(k):
+        acc = v[i] + lambda_d[i]
+        for j in range(k):
+            acc -= Kf[i, j] * (lambda_h[j] - lambda_d[j])
+        out[i] = acc
 
 
 @njit(cache=True)
 def force_law_exact(v: np.ndarray, lambda_d: np.ndarray, Kf: np.ndarray,
                     lam_free: np.ndarray, lam_gain: np.ndarray, u_p: np.ndarray,
-                    B1inv_JwT: np.ndarray) -> np.ndarray:
+                    B1inv_JwT: np.ndarray, out: np.ndarray,
+                    work: tuple) -> None:
     """(26) with the force u_f itself produces: the u_f with
     u_f = force_law(v, lambda_d, K_f, lambda_h(u_f)), where
     lambda_h(u_f) = lam_free + lam_gain u_p + S u_f and S = -lam_gain B1^-1 J_w^T
     (allocation (24)); i.e. (I + K_f S) u_f = v + lambda_d - K_f (lambda_p - lambda_d).
+    ``work`` is :func:`force_exact_work`.
     """
-    S = -matmat(lam_gain, B1inv_JwT)
-    lam_p = lam_free + matvec(lam_gain, u_p)
-    return solve(np.eye(len(v)) + matmat(Kf, S), force_law(v, lambda_d, Kf, lam_p))
+    k = v.shape[0]
+    lam_p, b, A, U = work
+    n = u_p.shape[0]
+    for i in range(k):
+        acc = lam_free[i]
+        for j in range(n):
+            acc += lam_gain[i, j] * u_p[j]
+        lam_p[i] = acc
+    for i in range(k):
+        for j in range(k):
+            KS = 0.0
+            for m in range(k):
+                S_mj = 0.0
+                for r in range(n):
+                    S_mj -= lam_gain[m, r] * B1inv_JwT[r, j]
+                KS += Kf[i, m] * S_mj
+            A[i, j] = KS + (1.0 if i == j else 0.0)
+    force_law(v, lambda_d, Kf, lam_p, b)
+    solve(A, b, out, U)
 
 
 def force_ports(k: int, na: int, loop: str, adaptive: bool) -> Ports:
@@ -87,30 +156,44 @@ def force_ports(k: int, na: int, loop: str, adaptive: bool) -> Ports:
                  ("a_hat", na if adaptive else 0))
 
 
+def force_work(k: int, n_p: int) -> tuple:
+    """The work arrays of :func:`force_out`: the model's parameters (the estimate in place
+    of the unknowns), M1, J_w, B1^-1 J_w^T, w, Z M1, v, lam_gain (k x 4), and those of
+    :func:`z_m1` and :func:`force_law_exact`."""
+    return (np.zeros(n_p), np.zeros((4, 4)), np.zeros((k, 4)), np.zeros((4, k)), np.zeros(4),
+            np.zeros((k, 4)), np.zeros(k), np.zeros((k, 4)), z_m1_work(k), force_exact_work(k))
+
+
 @model_kernel
-def force_out(t, x, u, P):
+def force_out(t, x, u, P, y):
     """The force controller's kernel: v of (26) with the controller's model (a_hat in
     place of the unknowns if adaptive), then (26) on the exact or the sensor loop."""
-    ports, p_model, unknown, adaptive, exact, Kf, K0, K1 = P
+    ports, p_model, unknown, adaptive, exact, Kf, K0, K1, work = P
+    p_work, M1, Jw, B1inv_JwT, w, ZM1, v, lg, zwork, ework = work
     i_q, i_dw, i_wd, i_dwd, i_ddwd, i_lamd, i_free, i_gain, i_up, i_meas, i_a = ports
-    q = np.ascontiguousarray(u[i_q[0]:i_q[1]])
-    lamd = np.ascontiguousarray(u[i_lamd[0]:i_lamd[1]])
+    q = u[i_q[0]:i_q[1]]
+    lamd = u[i_lamd[0]:i_lamd[1]]
     if adaptive:
-        p = p_model.copy()
-        p[unknown] = u[i_a[0]:i_a[1]]
+        for i in range(p_model.shape[0]):
+            p_work[i] = p_model[i]
+        for i in range(unknown.shape[0]):
+            p_work[unknown[i]] = u[i_a[0] + i]
+        p = p_work
     else:
         p = p_model
-    M1, Jw, B1inv_JwT, w = fn.force(q, p)
-    v = force_feedback(z_m1(M1, Jw), w, np.ascontiguousarray(u[i_dw[0]:i_dw[1]]),
-                       np.ascontiguousarray(u[i_wd[0]:i_wd[1]]),
-                       np.ascontiguousarray(u[i_dwd[0]:i_dwd[1]]),
-                       np.ascontiguousarray(u[i_ddwd[0]:i_ddwd[1]]), K0, K1)
+    fn.force_into(q, p, M1, Jw, B1inv_JwT, w)
+    z_m1(M1, Jw, ZM1, zwork)
+    force_feedback(ZM1, w, u[i_dw[0]:i_dw[1]], u[i_wd[0]:i_wd[1]],
+                   u[i_dwd[0]:i_dwd[1]], u[i_ddwd[0]:i_ddwd[1]], K0, K1, v)
     if exact:
         k = lamd.shape[0]
-        return force_law_exact(v, lamd, Kf, np.ascontiguousarray(u[i_free[0]:i_free[1]]),
-                               np.ascontiguousarray(u[i_gain[0]:i_gain[1]]).reshape(k, 4),
-                               np.ascontiguousarray(u[i_up[0]:i_up[1]]), B1inv_JwT)
-    return force_law(v, lamd, Kf, np.ascontiguousarray(u[i_meas[0]:i_meas[1]]))
+        for i in range(k):
+            for j in range(4):
+                lg[i, j] = u[i_gain[0] + 4 * i + j]
+        force_law_exact(v, lamd, Kf, u[i_free[0]:i_free[1]], lg, u[i_up[0]:i_up[1]],
+                        B1inv_JwT, y, ework)
+    else:
+        force_law(v, lamd, Kf, u[i_meas[0]:i_meas[1]], y)
 
 
 def force_controller(model: NumericModel, Kf, K0, K1, *, loop: str = "exact",
@@ -126,13 +209,16 @@ def force_controller(model: NumericModel, Kf, K0, K1, *, loop: str = "exact",
     exact = loop == "exact"
     inp = force_ports(k, na, loop, adaptive)
     head = (inp.bounds(), p_model, unknown, bool(adaptive), bool(exact))
+    work = force_work(k, p_model.size)
 
     def pack(params):
         return head + (f64(params["force_Kf"]), f64(params["force_K0"]),
-                       f64(params["force_K1"]))
+                       f64(params["force_K1"]), work)
 
     def outfcn(t, x, u, params):
-        return kern.force_out(float(t), EMPTY, f64(u), pack(params))
+        y = np.empty(k)
+        kern.force_out(float(t), EMPTY, f64(u), pack(params), y)
+        return y
 
     return block(None, outfcn, name=name, inputs=inp.labels, outputs=vec("u_f", k),
                  params={"force_Kf": np.asarray(Kf, float), "force_K0": np.asarray(K0, float),

@@ -9,6 +9,12 @@ and callable from Python as well; none assumes a memory layout.
 pivoting (a 1 x 1 system is a division); an exactly singular matrix raises
 ``numpy.linalg.LinAlgError`` as ``np.linalg.solve`` does, so the fallbacks of
 the laws (:func:`posforce.blocks.force.z_m1`) still see it.
+
+Every function writes its result into ``out`` (the solvers use a ``work`` matrix,
+n x n, for the elimination) and returns nothing: nothing here allocates, so the
+engine's kernels, which call these and run without numba's reference counting
+(``_nrt=False``: on arrays this small the counting costs more than the
+arithmetic), can.  ``out`` must not be an input.
 """
 
 from __future__ import annotations
@@ -18,50 +24,48 @@ from numba import njit
 
 
 @njit(cache=True)
-def matvec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+def matvec(A: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
     """A x."""
     n, m = A.shape
-    y = np.empty(n)
     for i in range(n):
         acc = 0.0
         for j in range(m):
             acc += A[i, j] * x[j]
-        y[i] = acc
-    return y
+        out[i] = acc
 
 
 @njit(cache=True)
-def matvec_t(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+def matvec_t(A: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
     """A^T x."""
     n, m = A.shape
-    y = np.zeros(m)
+    for j in range(m):
+        out[j] = 0.0
     for i in range(n):
         xi = x[i]
         for j in range(m):
-            y[j] += A[i, j] * xi
-    return y
+            out[j] += A[i, j] * xi
 
 
 @njit(cache=True)
-def matmat(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+def matmat(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
     """A B."""
     n, m = A.shape
     p = B.shape[1]
-    C = np.zeros((n, p))
     for i in range(n):
+        for j in range(p):
+            out[i, j] = 0.0
         for k in range(m):
             a = A[i, k]
             for j in range(p):
-                C[i, j] += a * B[k, j]
-    return C
+                out[i, j] += a * B[k, j]
 
 
 @njit(cache=True)
-def _eliminate(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Solve A X = B (B is n x m, a copy) in place by elimination with partial pivoting."""
+def _eliminate(A: np.ndarray, B: np.ndarray, U: np.ndarray) -> None:
+    """Solve A X = B in place of B (n x m) by elimination with partial pivoting; U (n x n)
+    is the work matrix A is copied into."""
     n = A.shape[0]
     m = B.shape[1]
-    U = np.empty((n, n))
     for i in range(n):
         for j in range(n):
             U[i, j] = A[i, j]
@@ -94,30 +98,31 @@ def _eliminate(A: np.ndarray, B: np.ndarray) -> np.ndarray:
             for k in range(c + 1, n):
                 acc -= U[c, k] * B[k, j]
             B[c, j] = acc * inv
-    return B
+
 
 
 @njit(cache=True)
-def solve_matrix(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+def solve_matrix(A: np.ndarray, B: np.ndarray, out: np.ndarray,
+                 work: np.ndarray) -> None:
     """X with A X = B (n x n, n x m)."""
     n, m = B.shape
     if A.shape[0] != n or A.shape[1] != n:
         raise ValueError("solve_matrix: A must be square and match B")
-    X = np.empty((n, m))
     if n == 1:
         if A[0, 0] == 0.0:
             raise np.linalg.LinAlgError("Matrix is singular to machine precision.")
         for j in range(m):
-            X[0, j] = B[0, j] / A[0, 0]
-        return X
+            out[0, j] = B[0, j] / A[0, 0]
+        return
     for i in range(n):
         for j in range(m):
-            X[i, j] = B[i, j]
-    return _eliminate(A, X)
+            out[i, j] = B[i, j]
+    _eliminate(A, out, work)
 
 
 @njit(cache=True)
-def solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+def solve(A: np.ndarray, b: np.ndarray, out: np.ndarray,
+          work: np.ndarray) -> None:
     """x with A x = b (n x n, n)."""
     n = b.shape[0]
     if A.shape[0] != n or A.shape[1] != n:
@@ -125,13 +130,11 @@ def solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     if n == 1:
         if A[0, 0] == 0.0:
             raise np.linalg.LinAlgError("Matrix is singular to machine precision.")
-        out = np.empty(1)
         out[0] = b[0] / A[0, 0]
-        return out
-    X = np.empty((n, 1))
+        return
     for i in range(n):
-        X[i, 0] = b[i]
-    return _eliminate(A, X)[:, 0].copy()
+        out[i] = b[i]
+    _eliminate(A, out.reshape((n, 1)), work)
 
 
 __all__ = ["matmat", "matvec", "matvec_t", "solve", "solve_matrix"]

@@ -37,50 +37,89 @@ EMPTY = np.zeros(0)
 
 
 @njit(cache=True)
-def contact(lam_free: np.ndarray, lam_gain: np.ndarray, u: np.ndarray) -> np.ndarray:
+def contact(lam_free: np.ndarray, lam_gain: np.ndarray, u: np.ndarray,
+            out: np.ndarray) -> None:
     """The contact force of (23) with stabilization: lambda_h = lam_free + lam_gain u."""
-    return lam_free + matvec(lam_gain, u)
+    k = lam_free.shape[0]
+    for i in range(k):
+        acc = lam_free[i]
+        for j in range(u.shape[0]):
+            acc += lam_gain[i, j] * u[j]
+        out[i] = acc
 
 
 @njit(cache=True)
-def plant_derivative(dw, u, T, MJ, MB, Mn, lam_free, lam_gain):
+def plant_derivative(dw, u, T, MJ, MB, Mn, lam_free, lam_gain, out, lam):
     """(13) with the multiplier of (22)-(23): q_dot = T w_dot, w_dd = M1^-1 (B1 u + J_w^T
-    lambda_h - n1), lambda_h = :func:`contact` (the ``M1^-1`` products from the terms)."""
-    lam = contact(lam_free, lam_gain, u)
-    out = np.empty(T.shape[0] + dw.shape[0])
-    out[:T.shape[0]] = matvec(T, dw)
-    out[T.shape[0]:] = matvec(MB, u) + matvec(MJ, lam) - Mn
-    return out
+    lambda_h - n1), lambda_h = :func:`contact` (the ``M1^-1`` products from the terms).
+    ``lam`` (k) is the work array of lambda_h."""
+    nq, nw = T.shape
+    k = lam_free.shape[0]
+    contact(lam_free, lam_gain, u, lam)
+    matvec(T, dw, out[:nq])
+    for i in range(nw):
+        acc = -Mn[i]
+        for j in range(u.shape[0]):
+            acc += MB[i, j] * u[j]
+        for j in range(k):
+            acc += MJ[i, j] * lam[j]
+        out[nq + i] = acc
+
+
+def plant_work(k: int) -> tuple:
+    """The work arrays of :func:`plant_terms` for k constraints: M1, n1, B1, Jw, J_w_dot
+    w_dot, [J_w^T B1 n1], M1^-1 [J_w^T B1 n1], J_w M1^-1 J_w^T, J_w M1^-1 n1, J_w M1^-1 B1,
+    lambda_h and the elimination work matrices (4 x 4, k x k)."""
+    return (np.zeros((4, 4)), np.zeros(4), np.zeros((4, 4)), np.zeros((k, 4)), np.zeros(k),
+            np.zeros((4, k + 5)), np.zeros((4, k + 5)), np.zeros((k, k)), np.zeros(k),
+            np.zeros((k, 4)), np.zeros(k), np.zeros((4, 4)), np.zeros((k, k)))
 
 
 @model_kernel
-def plant_terms(x, p, alpha, beta):
-    """The plant's terms at the state x = (q, w_dot): T, M1^-1 J_w^T, M1^-1 B1, M1^-1 n1,
-    phi and the two coefficients of lambda_h = lam_free + lam_gain u (stabilized (22))."""
-    q = np.ascontiguousarray(x[0:7])
-    dw = np.ascontiguousarray(x[7:11])
-    T, M1, n1, B1, phi, Jw, Jd = fn.plant(q, dw, p)
+def plant_terms(x, p, alpha, beta, terms, work):
+    """The plant's terms at the state x = (q, w_dot), written into ``terms`` = (T, M1^-1
+    J_w^T, M1^-1 B1, M1^-1 n1, phi, lam_free, lam_gain): the two coefficients of
+    lambda_h = lam_free + lam_gain u come from the stabilized (22).  ``work`` is
+    :func:`plant_work`."""
+    T, MJ, MB, Mn, phi, lam_free, lam_gain = terms
+    M1, n1, B1, Jw, Jd, R, X, S, JMn, JMB, _, U4, Uk = work
+    q = x[0:7]
+    dw = x[7:11]
+    fn.plant_into(q, dw, p, T, M1, n1, B1, phi, Jw, Jd)
     k = Jw.shape[0]
-    rhs = np.empty((4, k + 5))
-    rhs[:, :k] = Jw.T
-    rhs[:, k:k + 4] = B1
-    rhs[:, k + 4] = n1
-    X = solve_matrix(M1, rhs)  # M1^-1 [Jw^T B1 n1]
-    MJ = np.ascontiguousarray(X[:, :k])
-    MB = np.ascontiguousarray(X[:, k:k + 4])
-    Mn = np.ascontiguousarray(X[:, k + 4])
-    S = matmat(Jw, MJ)
-    stab = Jd + 2.0 * alpha * matvec(Jw, dw) + beta * beta * phi
-    lam_free = solve(S, matvec(Jw, Mn) - stab)
-    lam_gain = -solve_matrix(S, matmat(Jw, MB))
-    return T, MJ, MB, Mn, phi, lam_free, lam_gain
+    for i in range(4):
+        for j in range(k):
+            R[i, j] = Jw[j, i]
+        for j in range(4):
+            R[i, k + j] = B1[i, j]
+        R[i, k + 4] = n1[i]
+    solve_matrix(M1, R, X, U4)  # M1^-1 [Jw^T B1 n1]
+    for i in range(4):
+        for j in range(k):
+            MJ[i, j] = X[i, j]
+        for j in range(4):
+            MB[i, j] = X[i, k + j]
+        Mn[i] = X[i, k + 4]
+    matmat(Jw, MJ, S)
+    matvec(Jw, Mn, JMn)
+    matmat(Jw, MB, JMB)
+    for i in range(k):
+        Jdw = 0.0
+        for j in range(4):
+            Jdw += Jw[i, j] * dw[j]
+        JMn[i] -= Jd[i] + 2.0 * alpha * Jdw + beta * beta * phi[i]
+    solve(S, JMn, lam_free, Uk)
+    solve_matrix(S, JMB, lam_gain, Uk)
+    for i in range(k):
+        for j in range(4):
+            lam_gain[i, j] = -lam_gain[i, j]
 
 
 @model_kernel
 def cached_terms(x, P):
     """:func:`plant_terms`, memoized in the block's work arrays on the values of (x, alpha,
     beta): the output and the update function of one evaluation compute them once."""
-    p, alpha, beta, memo, T, MJ, MB, Mn, phi, lf, lg = P
+    p, alpha, beta, memo, terms, work = P
     n = x.shape[0]
     same = memo[n] == alpha and memo[n + 1] == beta
     if same:
@@ -89,39 +128,35 @@ def cached_terms(x, P):
                 same = False
                 break
     if not same:
-        T_, MJ_, MB_, Mn_, phi_, lf_, lg_ = plant_terms(x, p, alpha, beta)
-        T[:, :] = T_
-        MJ[:, :] = MJ_
-        MB[:, :] = MB_
-        Mn[:] = Mn_
-        phi[:] = phi_
-        lf[:] = lf_
-        lg[:, :] = lg_
-        memo[:n] = x
+        memo[n] = np.nan  # a failure inside leaves no valid memo behind
+        plant_terms(x, p, alpha, beta, terms, work)
+        for i in range(n):
+            memo[i] = x[i]
         memo[n] = alpha
         memo[n + 1] = beta
-    return T, MJ, MB, Mn, phi, lf, lg
+    return terms
 
 
 @model_kernel
-def plant_out(t, x, u, P):
+def plant_out(t, x, u, P, y):
     """The plant's outputs (q, w_dot, phi, lam_free, lam_gain row-major) from its state."""
     T, MJ, MB, Mn, phi, lf, lg = cached_terms(x, P)
     k = phi.shape[0]
     n = x.shape[0]
-    y = np.empty(n + 2 * k + 4 * k)
-    y[:n] = x
-    y[n:n + k] = phi
-    y[n + k:n + 2 * k] = lf
-    y[n + 2 * k:] = lg.ravel()
-    return y
+    for i in range(n):
+        y[i] = x[i]
+    for i in range(k):
+        y[n + i] = phi[i]
+        y[n + k + i] = lf[i]
+        for j in range(4):
+            y[n + 2 * k + 4 * i + j] = lg[i, j]
 
 
 @model_kernel
-def plant_upd(t, x, u, P):
+def plant_upd(t, x, u, P, dx):
     """The plant's state derivative (:func:`plant_derivative`) under the torque u."""
     T, MJ, MB, Mn, phi, lf, lg = cached_terms(x, P)
-    return plant_derivative(np.ascontiguousarray(x[7:11]), u, T, MJ, MB, Mn, lf, lg)
+    plant_derivative(x[7:11], u, T, MJ, MB, Mn, lf, lg, dx, P[5][10])
 
 
 class PlantCore:
@@ -138,23 +173,30 @@ class PlantCore:
         self.kern = kernels(model)
         self.p = f64(model.p)
         self.k = k = len(model.inputs.constraint)
-        self.work = (np.full(self.STATES.size + 2, np.nan), np.zeros((7, 4)), np.zeros((4, k)),
-                     np.zeros((4, 4)), np.zeros(4), np.zeros(k), np.zeros(k), np.zeros((k, 4)))
+        self.memo = np.full(self.STATES.size + 2, np.nan)
+        self.terms_out = (np.zeros((7, 4)), np.zeros((4, k)), np.zeros((4, 4)), np.zeros(4),
+                          np.zeros(k), np.zeros(k), np.zeros((k, 4)))
+        self.work = plant_work(k)
+        self.n_outputs = plant_outputs(k).size
 
     def pack(self, alpha: float, beta: float) -> tuple:
-        """The kernels' parameters: (p, alpha, beta, memo, work arrays of the terms)."""
-        return (self.p, float(alpha), float(beta)) + self.work
+        """The kernels' parameters: (p, alpha, beta, memo, the terms, their work arrays)."""
+        return (self.p, float(alpha), float(beta), self.memo, self.terms_out, self.work)
 
     def terms(self, x, alpha, beta):
         """(T, M1^-1 J_w^T, M1^-1 B1, M1^-1 n1, phi, lam_free, lam_gain) at x (copies)."""
         out = self.kern.cached_terms(f64(x), self.pack(alpha, beta))
         return tuple(a.copy() for a in out)
 
-    def derivative(self, x, u, alpha, beta):
-        return self.kern.plant_upd(0.0, f64(x), f64(u), self.pack(alpha, beta))
+    def derivative(self, x, u, alpha, beta, t: float = 0.0):
+        dx = np.empty(self.STATES.size)
+        self.kern.plant_upd(float(t), f64(x), f64(u), self.pack(alpha, beta), dx)
+        return dx
 
-    def outputs(self, x, alpha, beta):
-        return self.kern.plant_out(0.0, f64(x), EMPTY, self.pack(alpha, beta))
+    def outputs(self, x, alpha, beta, t: float = 0.0):
+        y = np.empty(self.n_outputs)
+        self.kern.plant_out(float(t), f64(x), EMPTY, self.pack(alpha, beta), y)
+        return y
 
 
 def plant_outputs(k: int) -> Ports:
@@ -172,10 +214,10 @@ def plant(model: NumericModel, *, alpha: float = 10.0, beta: float = 10.0,
         return core.pack(params["plant_alpha"], params["plant_beta"])
 
     def updfcn(t, x, u, params):
-        return core.kern.plant_upd(float(t), f64(x), f64(u), pack(params))
+        return core.derivative(x, u, params["plant_alpha"], params["plant_beta"], t)
 
     def outfcn(t, x, u, params):
-        return core.kern.plant_out(float(t), f64(x), EMPTY, pack(params))
+        return core.outputs(x, params["plant_alpha"], params["plant_beta"], t)
 
     sys = block(
         updfcn, outfcn, name=name, inputs=vec("u", 4),
@@ -190,14 +232,15 @@ def plant(model: NumericModel, *, alpha: float = 10.0, beta: float = 10.0,
     return sys
 
 
-@njit(cache=True)
-def contact_out(t, x, u, P):
+@njit(cache=True, _nrt=False)
+def contact_out(t, x, u, P, y):
     """The contact block's kernel: lambda_h from (lam_free, lam_gain, u)."""
-    (i_free, i_gain, i_u), = P
-    lf = np.ascontiguousarray(u[i_free[0]:i_free[1]])
-    k = lf.shape[0]
-    lg = np.ascontiguousarray(u[i_gain[0]:i_gain[1]]).reshape(k, 4)
-    return contact(lf, lg, np.ascontiguousarray(u[i_u[0]:i_u[1]]))
+    (i_free, i_gain, i_u), lg = P
+    k = lg.shape[0]
+    for i in range(k):
+        for j in range(4):
+            lg[i, j] = u[i_gain[0] + 4 * i + j]
+    contact(u[i_free[0]:i_free[1]], lg, u[i_u[0]:i_u[1]], y)
 
 
 def contact_force(k: int = 1, name: str = "contact"):
@@ -208,10 +251,12 @@ def contact_force(k: int = 1, name: str = "contact"):
     """
 
     inp = Ports(("lam_free", k), ("lam_gain", 4 * k), ("u", 4))
-    P = (inp.bounds(),)
+    P = (inp.bounds(), np.zeros((k, 4)))  # the work matrix of lam_gain
 
     def outfcn(t, x, u, params):
-        return contact_out(float(t), EMPTY, f64(u), P)
+        y = np.empty(k)
+        contact_out(float(t), EMPTY, f64(u), P, y)
+        return y
 
     return block(None, outfcn, name=name, inputs=inp.labels, outputs=vec("lambda_h", k),
                  feedthrough=True, kernel=(contact_out, None, lambda params: P))

@@ -73,8 +73,9 @@ def block(
     ``feedthrough`` is what the diagram evaluator (:mod:`posforce.simulation.evaluate`) uses
     to order the blocks; a block declared without feedthrough must compute its
     outputs from (t, x) only.  ``kernel = (out, upd, pack)``: the block's compiled
-    kernels ``out(t, x, u, P)`` and ``upd(t, x, u, P)`` (None without states), which
-    its own ``outfcn``/``updfcn`` call, and ``pack(params) -> P`` (see
+    kernels ``out(t, x, u, P, y)`` and ``upd(t, x, u, P, dx)`` (None without states),
+    which write the outputs into ``y`` (the state derivative into ``dx``) and which its
+    own ``outfcn``/``updfcn`` call with fresh arrays, and ``pack(params) -> P`` (see
     :mod:`posforce.blocks.kernels`); the compiled engine runs only blocks that have one.
     """
     kwargs = {"states": states} if updfcn is not None else {}

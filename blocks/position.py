@@ -21,7 +21,7 @@ from numba import njit
 
 from ..derivation import NumericModel
 from .kernels import fn, kernels, model_kernel
-from .linalg import matvec, matvec_t, solve
+from .linalg import matvec_t, solve
 from .ports import Ports, block, f64
 
 EMPTY = np.zeros(0)
@@ -29,28 +29,42 @@ EMPTY = np.zeros(0)
 
 @njit(cache=True)
 def sliding_variables(e: np.ndarray, de: np.ndarray, dzeta_d: np.ndarray,
-                      ddzeta_d: np.ndarray, Lambda: np.ndarray):
+                      ddzeta_d: np.ndarray, Lambda: np.ndarray, out: np.ndarray):
     """The reference velocity, its derivative and the sliding variable of (25).
 
     zeta_r_d = zeta_d_d - Lambda e,  zeta_r_dd = zeta_d_dd - Lambda e_d,  s = e_d + Lambda e.
 
-    Returns
-    -------
-    (dzeta_r, ddzeta_r, s)
+    Written into the rows of ``out`` (3 x n): (dzeta_r, ddzeta_r, s).
     """
-    Le = matvec(Lambda, e)
-    return dzeta_d - Le, ddzeta_d - matvec(Lambda, de), de + Le
+    n = e.shape[0]
+    for i in range(n):
+        Le = 0.0
+        Lde = 0.0
+        for j in range(n):
+            Le += Lambda[i, j] * e[j]
+            Lde += Lambda[i, j] * de[j]
+        out[0, i] = dzeta_d[i] - Le
+        out[1, i] = ddzeta_d[i] - Lde
+        out[2, i] = de[i] + Le
 
 
 @njit(cache=True)
 def position_law(known: np.ndarray, Y: np.ndarray, a: np.ndarray, e: np.ndarray,
-                 s: np.ndarray, Kp: np.ndarray, Kd: np.ndarray) -> np.ndarray:
+                 s: np.ndarray, Kp: np.ndarray, Kd: np.ndarray,
+                 out: np.ndarray) -> None:
     """The Sadegh-Horowitz law (25), (35): L^T B1 u_p = known + Y a - K_d s - K_p e.
 
     ``known + Y a`` is M_L zeta_r_dd + C_L zeta_r_d + D_L written linearly in the
     parameters a (the true values in (25), the estimate a_hat in (35)).
     """
-    return known + matvec(Y, a) - matvec(Kd, s) - matvec(Kp, e)
+    n = known.shape[0]
+    for i in range(n):
+        acc = known[i]
+        for j in range(a.shape[0]):
+            acc += Y[i, j] * a[j]
+        for j in range(n):
+            acc -= Kd[i, j] * s[j] + Kp[i, j] * e[j]
+        out[i] = acc
 
 
 @njit(cache=True)
@@ -65,7 +79,7 @@ def lyapunov(ML: np.ndarray, s: np.ndarray, e: np.ndarray, Kp: np.ndarray,
     return float(V)
 
 
-@model_kernel
+@model_kernel(allocates=True)
 def lyapunov_at(q, s, e, Kp, a_tilde, Gamma_inv, p):
     """:func:`lyapunov` at configuration q, with M_L of the model ``p``."""
     ML = fn.reduced(q, np.zeros(4), p)[0]
@@ -80,35 +94,52 @@ def position_ports(na: int, adaptive: bool) -> tuple[Ports, Ports]:
     return inp, out
 
 
+def position_work(nz: int, na: int, nc: int) -> tuple:
+    """The work arrays of :func:`position_out` (nz = dim zeta, na = dim a, nc = number of
+    driven channels): w, e, e_dot, the sliding variables (3 x nz), known, Y, L^T B1,
+    tau, L^T B1 on the channels, its elimination matrix and the channels' torques."""
+    return (np.zeros(4), np.zeros(nz), np.zeros(nz), np.zeros((3, nz)), np.zeros(nz),
+            np.zeros((nz, na)), np.zeros((nz, 4)), np.zeros(nz), np.zeros((nc, nc)),
+            np.zeros((nc, nc)), np.zeros(nc))
+
+
 @model_kernel
-def position_out(t, x, u, P):
+def position_out(t, x, u, P, y):
     """The position controller's kernel: e, s of (25), then (25)/(35) solved for u_p on
     the channels of the unconstrained coordinates."""
-    inp, outp, p, Kp, Kd, Lambda, a_true, free, channels, adaptive = P
+    inp, outp, p, Kp, Kd, Lambda, a_true, free, channels, adaptive, work = P
+    w, e, de, sv, known, Y, LtB1, tau, A, U, up = work
     i_q, i_dw, i_zd, i_dzd, i_ddzd, i_a = inp
     o_up, o_e, o_s, o_ys = outp
-    q = np.ascontiguousarray(u[i_q[0]:i_q[1]])
-    dw = np.ascontiguousarray(u[i_dw[0]:i_dw[1]])
-    dzd = np.ascontiguousarray(u[i_dzd[0]:i_dzd[1]])
-    e = fn.zeta(q, p)[0][free] - u[i_zd[0]:i_zd[1]]
-    de = dw[free] - dzd
-    dzr, ddzr, s = sliding_variables(e, de, dzd, np.ascontiguousarray(u[i_ddzd[0]:i_ddzd[1]]),
-                                     Lambda)
-    known, Y, LtB1 = fn.position(q, dw, dzr, ddzr, p)
+    q = u[i_q[0]:i_q[1]]
+    dw = u[i_dw[0]:i_dw[1]]
+    dzd = u[i_dzd[0]:i_dzd[1]]
+    fn.zeta_into(q, p, w)
+    for i in range(free.shape[0]):
+        e[i] = w[free[i]] - u[i_zd[0] + i]
+        de[i] = dw[free[i]] - dzd[i]
+    sliding_variables(e, de, dzd, u[i_ddzd[0]:i_ddzd[1]], Lambda, sv)
+    dzr, ddzr, s = sv[0], sv[1], sv[2]
+    fn.position_into(q, dw, dzr, ddzr, p, known, Y, LtB1)
     if adaptive:
-        a = np.ascontiguousarray(u[i_a[0]:i_a[1]])
+        a = u[i_a[0]:i_a[1]]
     else:
         a = a_true
-    tau = position_law(known, Y, a, e, s, Kp, Kd)
-    y = np.zeros(o_ys[1])
-    up = np.zeros(o_up[1] - o_up[0])
-    up[channels] = solve(LtB1[:, channels], tau)
-    y[o_up[0]:o_up[1]] = up
-    y[o_e[0]:o_e[1]] = e
-    y[o_s[0]:o_s[1]] = s
+    position_law(known, Y, a, e, s, Kp, Kd, tau)
+    nc = channels.shape[0]
+    for i in range(nc):
+        for j in range(nc):
+            A[i, j] = LtB1[i, channels[j]]
+    solve(A, tau, up, U)
+    for i in range(o_up[0], o_up[1]):
+        y[i] = 0.0
+    for j in range(nc):
+        y[o_up[0] + channels[j]] = up[j]
+    for i in range(e.shape[0]):
+        y[o_e[0] + i] = e[i]
+        y[o_s[0] + i] = s[i]
     if adaptive:
-        y[o_ys[0]:o_ys[1]] = matvec_t(Y, s)
-    return y
+        matvec_t(Y, s, y[o_ys[0]:o_ys[1]])
 
 
 def position_controller(model: NumericModel, Kp, Kd, Lambda, *, adaptive: bool = False,
@@ -130,13 +161,17 @@ def position_controller(model: NumericModel, Kp, Kd, Lambda, *, adaptive: bool =
     channels = np.asarray([c for c in range(4) if c not in model.constrained_w], dtype=np.int64)
     inp, out = position_ports(na, adaptive)
     bounds = (inp.bounds(), out.bounds())
+    work = position_work(len(free), na, len(channels))
 
     def pack(params):
         return bounds + (p, f64(params["pos_Kp"]), f64(params["pos_Kd"]),
-                         f64(params["pos_Lambda"]), a_true, free, channels, bool(adaptive))
+                         f64(params["pos_Lambda"]), a_true, free, channels, bool(adaptive),
+                         work)
 
     def outfcn(t, x, u, params):
-        return kern.position_out(float(t), EMPTY, f64(u), pack(params))
+        y = np.empty(out.size)
+        kern.position_out(float(t), EMPTY, f64(u), pack(params), y)
+        return y
 
     return block(None, outfcn, name=name, inputs=inp.labels, outputs=out.labels,
                  params={"pos_Kp": np.asarray(Kp, float), "pos_Kd": np.asarray(Kd, float),

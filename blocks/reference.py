@@ -30,44 +30,64 @@ def reference_outputs(k: int) -> Ports:
                  ("ddw_d", 4), ("lambda_d", k))
 
 
+def reference_work(k: int) -> tuple:
+    """The work arrays of :func:`reference_out` for k constraints: zero w_dot, phi,
+    d phi / d q_2r, L, L_dot, the Newton step, its elimination matrix."""
+    return (np.zeros(4), np.zeros(k), np.zeros((k, k)), np.zeros((4, 4 - k)),
+            np.zeros((4, 4 - k)), np.zeros(k), np.zeros((k, k)))
+
+
 @model_kernel
-def reference_out(t, x, u, P):
+def reference_out(t, x, u, P, out):
     """The reference block's kernel: (50), w_d on the constraint (Newton, warm-started from
     the work array ``q``), w_d_dot = L zeta_d_dot, w_d_ddot = L zeta_d_ddot + L_dot zeta_d_dot."""
     (ports, p, offset, amplitude, frequency, phase, lambda_d, q, free, cons, cons_q,
-     zeta_r, q_r_free) = P
+     zeta_r, q_r_free, work) = P
+    zero4, phi, dphi, L, Ldot, step, U = work
     o_z, o_dz, o_ddz, o_w, o_dw, o_ddw, o_lam = ports
-    arg = frequency * t + phase
-    s, c = np.sin(arg), np.cos(arg)
-    z = offset + amplitude * s
-    dz = amplitude * frequency * c
-    ddz = -amplitude * frequency * frequency * s
-    q[q_r_free] = z[zeta_r]
-    zero4 = np.zeros(4)
+    z = out[o_z[0]:o_z[1]]
+    dz = out[o_dz[0]:o_dz[1]]
+    ddz = out[o_ddz[0]:o_ddz[1]]
+    for i in range(offset.shape[0]):
+        arg = frequency[i] * t + phase[i]
+        sn = np.sin(arg)
+        z[i] = offset[i] + amplitude[i] * sn
+        dz[i] = amplitude[i] * frequency[i] * np.cos(arg)
+        ddz[i] = -amplitude[i] * frequency[i] * frequency[i] * sn
+    for i in range(q_r_free.shape[0]):
+        q[q_r_free[i]] = z[zeta_r[i]]
+    for i in range(4):
+        zero4[i] = 0.0
     converged = False
     for _ in range(20):
-        phi, dphi, L, _ = fn.tangent(q, zero4, p)
-        if np.abs(phi).max() < 1e-13:
+        fn.tangent_into(q, zero4, p, phi, dphi, L, Ldot)
+        big = 0.0
+        for i in range(phi.shape[0]):
+            big = max(big, abs(phi[i]))
+        if big < 1e-13:
             converged = True
             break
-        q[cons_q] = q[cons_q] - solve(dphi, phi)
+        solve(dphi, phi, step, U)
+        for i in range(cons_q.shape[0]):
+            q[cons_q[i]] -= step[i]
     if not converged:
         raise IntegrationError("reference: the desired zeta_d leaves the constraint's reach")
-    w = np.empty(4)
-    w[free] = z
-    w[cons] = q[cons_q]
-    dw = matvec(L, dz)
-    Ldot = fn.tangent(q, dw, p)[3]
-    ddw = matvec(L, ddz) + matvec(Ldot, dz)
-    out = np.empty(o_lam[1])
-    out[o_z[0]:o_z[1]] = z
-    out[o_dz[0]:o_dz[1]] = dz
-    out[o_ddz[0]:o_ddz[1]] = ddz
-    out[o_w[0]:o_w[1]] = w
-    out[o_dw[0]:o_dw[1]] = dw
-    out[o_ddw[0]:o_ddw[1]] = ddw
-    out[o_lam[0]:o_lam[1]] = lambda_d
-    return out
+    w = out[o_w[0]:o_w[1]]
+    dw = out[o_dw[0]:o_dw[1]]
+    ddw = out[o_ddw[0]:o_ddw[1]]
+    for i in range(free.shape[0]):
+        w[free[i]] = z[i]
+    for i in range(cons.shape[0]):
+        w[cons[i]] = q[cons_q[i]]
+    matvec(L, dz, dw)
+    fn.tangent_into(q, dw, p, phi, dphi, L, Ldot)  # at the same q: L, phi unchanged
+    for i in range(4):
+        acc = 0.0
+        for j in range(dz.shape[0]):
+            acc += L[i, j] * ddz[j] + Ldot[i, j] * dz[j]
+        ddw[i] = acc
+    for i in range(lambda_d.shape[0]):
+        out[o_lam[0] + i] = lambda_d[i]
 
 
 def _ints(idx) -> np.ndarray:
@@ -85,6 +105,7 @@ class ReferenceCore:
         self.cons = _ints(model.constrained_w)
         self.cons_q = _ints(model.constrained_q)
         self.q = f64(model.initial_state())  # q_2r on the constraint
+        self.work = reference_work(len(model.inputs.constraint))
         # zeta components that are manipulator coordinates (w index i >= 2 is q index i + 3)
         self.zeta_r = _ints([j for j, i in enumerate(model.free_w) if i >= 2])
         self.q_r_free = _ints([i + 3 for i in model.free_w if i >= 2])
@@ -95,11 +116,13 @@ class ReferenceCore:
         """The kernel's parameters (the work array ``q`` is the warm start)."""
         return (self.ports.bounds(), self.p, f64(offset), f64(amplitude), f64(frequency),
                 f64(phase), f64(np.atleast_1d(lambda_d)), self.q, self.free, self.cons,
-                self.cons_q, self.zeta_r, self.q_r_free)
+                self.cons_q, self.zeta_r, self.q_r_free, self.work)
 
     def evaluate(self, t, offset, amplitude, frequency, phase, lambda_d):
-        return self.kern.reference_out(float(t), EMPTY, EMPTY,
-                                       self.pack(offset, amplitude, frequency, phase, lambda_d))
+        out = np.empty(self.ports.size)
+        self.kern.reference_out(float(t), EMPTY, EMPTY,
+                                self.pack(offset, amplitude, frequency, phase, lambda_d), out)
+        return out
 
 
 def reference(model: NumericModel, scenario_reference, lambda_d, name: str = "reference"):
@@ -112,7 +135,8 @@ def reference(model: NumericModel, scenario_reference, lambda_d, name: str = "re
                          params["ref_frequency"], params["ref_phase"], params["ref_lambda_d"])
 
     def outfcn(t, x, u, params):
-        return core.kern.reference_out(float(t), EMPTY, EMPTY, pack(params))
+        return core.evaluate(t, params["ref_offset"], params["ref_amplitude"],
+                             params["ref_frequency"], params["ref_phase"], params["ref_lambda_d"])
 
     sys = block(
         None, outfcn, name=name, inputs=[],

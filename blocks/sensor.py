@@ -20,21 +20,24 @@ from .ports import block, f64, vec
 
 
 @njit(cache=True)
-def sensor_rate(lambda_h: np.ndarray, lambda_meas: np.ndarray, tau: float) -> np.ndarray:
+def sensor_rate(lambda_h: np.ndarray, lambda_meas: np.ndarray, tau: float,
+                out: np.ndarray) -> None:
     """The sensor's lag: lambda_meas_dot = (lambda_h - lambda_meas) / tau."""
-    return (lambda_h - lambda_meas) / tau
+    for i in range(lambda_h.shape[0]):
+        out[i] = (lambda_h[i] - lambda_meas[i]) / tau
 
 
-@njit(cache=True)
-def sensor_out(t, x, u, P):
+@njit(cache=True, _nrt=False)
+def sensor_out(t, x, u, P, y):
     """The sensor block's output kernel: the measured force is its state."""
-    return x.copy()
+    for i in range(x.shape[0]):
+        y[i] = x[i]
 
 
-@njit(cache=True)
-def sensor_upd(t, x, u, P):
+@njit(cache=True, _nrt=False)
+def sensor_upd(t, x, u, P, dx):
     """The sensor block's update kernel: :func:`sensor_rate`."""
-    return sensor_rate(u, x, P[0])
+    sensor_rate(u, x, P[0], dx)
 
 
 def force_sensor(k: int = 1, tau: float = 1e-3, name: str = "sensor"):
@@ -44,10 +47,14 @@ def force_sensor(k: int = 1, tau: float = 1e-3, name: str = "sensor"):
         return (float(params["sensor_tau"]),)
 
     def updfcn(t, x, u, params):
-        return sensor_upd(float(t), f64(x), f64(u), pack(params))
+        dx = np.empty(k)
+        sensor_upd(float(t), f64(x), f64(u), pack(params), dx)
+        return dx
 
     def outfcn(t, x, u, params):
-        return sensor_out(float(t), f64(x), f64(u), pack(params))
+        y = np.empty(k)
+        sensor_out(float(t), f64(x), f64(u), pack(params), y)
+        return y
 
     return block(updfcn, outfcn, name=name, inputs=vec("lambda_h", k),
                  outputs=vec("lambda_meas", k), states=vec("lambda_meas_state", k),

@@ -49,6 +49,8 @@ def cache_key(inputs: dict) -> str:
 
 #: suffix of the numba-oriented variant of every bundle (see :func:`generate_source`)
 NUMBA_SUFFIX = "_nb"
+#: suffix of the variant that fills arrays it is given (see :func:`generate_source`)
+INTO_SUFFIX = "_into"
 
 
 def generate_source(bundles: dict, header: str = "") -> str:
@@ -60,6 +62,9 @@ def generate_source(bundles: dict, header: str = "") -> str:
     the nonzero entries; ``np.empty`` where every entry is set), which is what
     numba compiles fast (:func:`posforce.derivation.numeric.jitted_module`):
     building a small array from a nested list literal costs ~15 times more there.
+    ``name_into`` (:data:`INTO_SUFFIX`) takes the output arrays after the arguments
+    and writes every entry (zeros included) into them: what the compiled kernels
+    call, since an allocation costs more in numba than a small bundle's arithmetic.
 
     Parameters
     ----------
@@ -92,6 +97,7 @@ def generate_source(bundles: dict, header: str = "") -> str:
         pos = 0
         lists: list[str] = []
         fills: list[str] = []
+        intos: list[str] = []
         results = []
         for (oname, _, as_matrix), m in zip(outputs, exprs, strict=True):
             rows, cols = m.shape
@@ -110,9 +116,10 @@ def generate_source(bundles: dict, header: str = "") -> str:
             shape = f"{rows}" if vector else f"({rows}, {cols})"
             fills.append(f"    {oname} = np.{'empty' if dense else 'zeros'}({shape})")
             for n, (cell, entry) in enumerate(zip(cells, entries, strict=True)):
+                at = f"{n}" if vector else f"{n // cols}, {n % cols}"
                 if cell != 0:
-                    at = f"{n}" if vector else f"{n // cols}, {n % cols}"
                     fills.append(f"    {oname}[{at}] = {entry}")
+                intos.append(f"    {oname}[{at}] = {entry}")
             results.append(oname)
         ret = f"    return {', '.join(results)}" + ("," if len(results) == 1 else "")
         lines += [f"def {name}({argnames}):", f'    """Returns {doc}."""'] + body + lists
@@ -120,6 +127,9 @@ def generate_source(bundles: dict, header: str = "") -> str:
         lines += [f"def {name}{NUMBA_SUFFIX}({argnames}):",
                   f'    """{name}, filled element by element (for numba): {doc}."""']
         lines += body + fills + [ret, "", ""]
+        lines += [f"def {name}{INTO_SUFFIX}({argnames}, {', '.join(results)}):",
+                  f'    """{name}, written into the given arrays: {doc}."""']
+        lines += body + intos + ["", ""]
     return "\n".join(lines)
 
 

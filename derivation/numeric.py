@@ -56,7 +56,8 @@ def jitted_module(inputs: ModelInputs | None = None) -> ModuleType:
 
     ``module.plant`` is the compiled ``plant_nb`` of the generated module: the same
     expressions as ``plant``, with its matrices filled element by element
-    (:func:`posforce.derivation.codegen.generate_source`).  The module is registered
+    (:func:`posforce.derivation.codegen.generate_source`); ``module.plant_into`` the
+    compiled ``plant_into``, which writes into the arrays it is given.  The module is registered
     in ``sys.modules`` (as ``_posforce_jit_<key>``) so that numba-compiled code
     elsewhere (:mod:`posforce.blocks.kernels`) can import its functions; each compiles
     on its first call, or loads from numba's cache.
@@ -72,11 +73,14 @@ def jitted_module(inputs: ModelInputs | None = None) -> ModuleType:
     module = ModuleType(name, f"numba-compiled functions of {source.__name__}")
     suffix = codegen.NUMBA_SUFFIX
     for attr, value in vars(source).items():
-        if (callable(value) and getattr(value, "__module__", None) == source.__name__
-                and attr.endswith(suffix)):
-            # a dispatcher compiles on its first call: bundles no compiled code calls
-            # (energy, generalized, ...) are never compiled
+        if not (callable(value) and getattr(value, "__module__", None) == source.__name__):
+            continue
+        # a dispatcher compiles on its first call: bundles no compiled code calls
+        # (energy, generalized, ...) are never compiled
+        if attr.endswith(suffix):
             setattr(module, attr[:-len(suffix)], njit(cache=True)(value))
+        elif attr.endswith(codegen.INTO_SUFFIX):
+            setattr(module, attr, njit(cache=True)(value))
     module.SOURCE = source
     sys.modules[name] = module
     _JIT[name] = module

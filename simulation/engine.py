@@ -7,7 +7,11 @@ the generated code: a right-hand side that calls every block's compiled kernel
 (:mod:`posforce.blocks.kernels`) in schedule order, an output function of all
 block outputs, the tracing of the recorded signals (with the Lyapunov function and
 the drawing points) and the compiled Dormand-Prince integrator
-(:mod:`posforce.simulation.engine_rk45`), each ``njit(cache=True)``.  The file's
+(:mod:`posforce.simulation.engine_rk45`), each ``njit(cache=True)``.  Nothing in
+the right-hand side allocates: every kernel writes into the array it is given (a
+block's outputs into the engine's work array ``W``, its state derivative into
+``dx``), with the blocks' own work arrays in their parameter tuples, which
+``unpack(theta)`` builds once per integration chunk.  The file's
 name is a hash of its text, so numba's cache beside it is reused by every later
 process and invalidated by any change of the diagram's structure, a block or the
 model.  Parameter values are arguments (the blocks' ``kernel_pack`` of the merged
@@ -164,6 +168,30 @@ def engine_source(diagram: Diagram, compiled: CompiledDiagram
         return imports[key]
 
     consts: list[str] = []
+    # the work array W: all outputs y first, then each block's gathered inputs (where
+    # they are not one run of y)
+    work_size = [compiled.n_outputs]
+
+    def gather(i: int) -> tuple[list[str], str]:
+        """Lines that gather block i's inputs from y, and the array that holds them."""
+        idx = compiled.blocks[i]["in"]
+        if idx.size == 0:
+            return [], "EMPTY"
+        if np.all(np.diff(idx) == 1):
+            return [], f"y[{int(idx[0])}:{int(idx[-1]) + 1}]"
+        name = f"IN{i}"
+        line = f"{name} = np.array({idx.tolist()!r}, dtype=np.int64)"
+        if line not in consts:
+            consts.append(line)
+        if not hasattr(gather, "at"):
+            gather.at = {}
+        if i not in gather.at:
+            gather.at[i] = work_size[0]
+            work_size[0] += idx.size
+        a = gather.at[i]
+        return ([f"    u{i} = W[{a}:{a + idx.size}]",
+                 f"    for j in range({idx.size}):",
+                 f"        u{i}[j] = y[{name}[j]]"], f"u{i}")
 
     def block_lines(order: list[int], with_updates: bool) -> list[str]:
         lines, updates = [], []
@@ -172,30 +200,38 @@ def engine_source(diagram: Diagram, compiled: CompiledDiagram
             out, upd, _ = b["sys"].kernel
             xs = b["x"]
             xv = f"x[{xs.start}:{xs.stop}]" if xs.stop > xs.start else "EMPTY"
-            uv = _gather(b["in"], f"IN{i}", consts)
-            u = f"np.ascontiguousarray({uv})" if uv != "EMPTY" else "EMPTY"
+            pre, u = gather(i)
+            lines += pre
             ys = b["y"]
             u_out = u if b["feedthrough"] else "EMPTY"
-            lines.append(f"    y[{ys.start}:{ys.stop}] = {alias(out)}(t, {xv}, {u_out}, P{i})")
+            lines.append(f"    {alias(out)}(t, {xv}, {u_out}, P{i}, y[{ys.start}:{ys.stop}])")
             if with_updates and upd is not None:
-                updates.append(f"    dx[{xs.start}:{xs.stop}] = {alias(upd)}(t, {xv}, {u}, P{i})")
-        return lines + ([f"    dx = np.empty({compiled.system.nstates})"] + updates
-                        if with_updates else [])
+                updates.append(f"    {alias(upd)}(t, {xv}, {u}, P{i}, dx[{xs.start}:{xs.stop}])")
+        return lines + updates
 
     # the blocks' parameters: floats are views of the flat array theta, the structure
-    # (port bounds, index arrays, flags, shapes) is written into the text
+    # (port bounds, index arrays, flags, shapes) is written into the text; unpack builds
+    # the blocks' tuples once (a reshape costs more than a small kernel's arithmetic)
     packs = [s.kernel[2] for s in subs]
     layout = parameter_layout([pack(compiled.params) for pack in packs], consts)
-
-    def unpacked(order: list[int]) -> list[str]:
-        return [f"    P{i} = {layout.source[i]}" for i in order]
-
-    rhs = (["def rhs(t, x, theta):", f"    y = np.empty({compiled.n_outputs})"]
-           + unpacked(compiled.rhs_order) + block_lines(compiled.rhs_order, True)
-           + ["    return dx"])
-    outputs = (["def outputs(t, x, theta):", f"    y = np.empty({compiled.n_outputs})"]
-               + unpacked(compiled.order) + block_lines(compiled.order, False)
-               + ["    return y"])
+    n_blocks = len(subs)
+    everyone = ", ".join(f"P{i}" for i in range(n_blocks)) + ("," if n_blocks == 1 else "")
+    unpack = (["def unpack(theta):"] + [f"    P{i} = {layout.source[i]}" for i in range(n_blocks)]
+              + [f"    return ({everyone})"])
+    n_x = compiled.system.nstates
+    rhs = (["def rhs_into(t, x, PP, W, dx):", f"    {everyone} = PP",
+            f"    y = W[0:{compiled.n_outputs}]"]
+           + block_lines(compiled.rhs_order, True)
+           + ["", "", "rhs_into = njit(cache=True, _nrt=False)(rhs_into)", "", "",
+              "def rhs(t, x, theta, W):", f"    dx = np.empty({n_x})",
+              "    rhs_into(t, x, unpack(theta), W, dx)", "    return dx"])
+    outputs = (["def outputs_into(t, x, PP, W):", f"    {everyone} = PP",
+                f"    y = W[0:{compiled.n_outputs}]"]
+               + block_lines(compiled.order, False)
+               + ["", "", "outputs_into = njit(cache=True, _nrt=False)(outputs_into)", "", "",
+                  "def outputs(t, x, theta, W):",
+                  "    outputs_into(t, x, unpack(theta), W)",
+                  f"    return W[0:{compiled.n_outputs}].copy()"])
 
     # the tracer: all outputs, V of (27)/(37) with the true model, the drawing points
     idx = compiled.signal_index()
@@ -206,13 +242,15 @@ def engine_source(diagram: Diagram, compiled: CompiledDiagram
     q_i, s_i, e_i = (idx[k] for k in ("q", "s", "e"))
     a_i = idx["a_hat"] if adaptive else np.zeros(0, dtype=int)
     trace = [
-        "def trace(ts, xs, theta, Kp, a_true, Gamma_inv, p):",
+        "def trace(ts, xs, theta, W, Kp, a_true, Gamma_inv, p):",
+        "    PP = unpack(theta)",
         "    n = ts.shape[0]",
         f"    Y = np.empty((n, {compiled.n_outputs}))",
         "    V = np.empty(n)",
         f"    pts = np.empty((n, {len(DRAWING)}, 3))",
         "    for j in range(n):",
-        "        y = outputs(ts[j], np.ascontiguousarray(xs[j]), theta)",
+        "        outputs_into(ts[j], np.ascontiguousarray(xs[j]), PP, W)",
+        f"        y = W[0:{compiled.n_outputs}]",
         "        Y[j] = y",
         f"        q = np.ascontiguousarray({_gather(q_i, 'TQ', consts)})",
         f"        at = {_gather(a_i, 'TA', consts)} - a_true" if adaptive else
@@ -224,15 +262,23 @@ def engine_source(diagram: Diagram, compiled: CompiledDiagram
         "            pts[j, m] = points[m]",
         "    return Y, V, pts",
     ]
+    advance = [
+        "def advance(state, y, f, K, t_bound, t_stop, max_steps, rtol, atol, max_state, budget,",
+        "            theta, W, grid, out_y, peak_t, peak_y):",
+        '    """rk45_advance with the blocks\' tuples unpacked once per chunk."""',
+        "    return rk45_advance(state, y, f, K, t_bound, t_stop, max_steps, rtol, atol,",
+        "                        max_state, budget, unpack(theta), W, grid, out_y, peak_t,",
+        "                        peak_y)",
+    ]
     T = engine_rk45.TABLEAU
     rk = [f"TABLEAU_{k} = np.array({v.tolist()!r}, dtype=np.float64)" for k, v in T.items()]
     rk += [f"{k} = {getattr(engine_rk45, k)!r}" for k in
            ("RUNNING", "DONE", "STEP_TOO_SMALL", "DIVERGED", "BUDGET", "SAFETY", "MIN_FACTOR",
-            "MAX_FACTOR", "ERROR_EXPONENT", "INITIAL_ORDER")]
+            "MAX_FACTOR", "ERROR_EXPONENT", "INITIAL_ORDER", "K_ROWS")]
     rk_src = []
     for func in engine_rk45.TEMPLATES:
         rk_src += ["", "", textwrap.dedent(inspect.getsource(func)),
-                   f"{func.__name__} = njit(cache=True)({func.__name__})"]
+                   f"{func.__name__} = njit(cache=True, _nrt=False)({func.__name__})"]
 
     head = ['"""Generated by posforce.simulation.engine -- do not edit.', "",
             f"Diagram {compiled.system.name}: blocks "
@@ -240,10 +286,12 @@ def engine_source(diagram: Diagram, compiled: CompiledDiagram
             "import numpy as np", "from numba import njit", ""]
     head += [f"from {m} import {n} as {a}" for (m, n), a in imports.items()]
     text = "\n".join(
-        head + ["", "EMPTY = np.zeros(0)"] + consts + rk + ["", ""] + rhs
+        head + ["", "EMPTY = np.zeros(0)", f"WORK_SIZE = {work_size[0]}"] + consts + rk
+        + ["", ""] + unpack + ["", "", "unpack = njit(cache=True)(unpack)", "", ""] + rhs
         + ["", "", "rhs = njit(cache=True)(rhs)", "", ""] + outputs
         + ["", "", "outputs = njit(cache=True)(outputs)", "", ""] + trace
-        + ["", "", "trace = njit(cache=True)(trace)"] + rk_src) + "\n"
+        + ["", "", "trace = njit(cache=True)(trace)"] + rk_src
+        + ["", ""] + advance + ["", "", "advance = njit(cache=True)(advance)"]) + "\n"
     return text, packs, layout
 
 
@@ -252,8 +300,8 @@ class CompiledEngine:
 
     Attributes
     ----------
-    module : the generated, compiled module (``rhs``, ``outputs``, ``trace``,
-        ``rk45_advance``).
+    module : the generated, compiled module (``unpack``, ``rhs_into``, ``rhs``,
+        ``outputs``, ``trace``, ``rk45_advance``, ``advance``).
     theta : the float data of the blocks' kernel parameters, flat (see
         :class:`ParameterLayout`); :meth:`set_params` refills it.
     nfev : right-hand-side evaluations through :meth:`rhs` and the integrator.
@@ -275,6 +323,8 @@ class CompiledEngine:
         self.layout = layout
         self.theta = layout.theta([pack(compiled.params) for pack in packs])
         self._rhs = self.module.rhs
+        #: the engine's work array: all block outputs, then the gathered inputs
+        self.work = np.zeros(self.module.WORK_SIZE)
         self.nfev = 0
         self.budget = np.inf
         g = diagram.scenario.gains
@@ -309,18 +359,18 @@ class CompiledEngine:
                                  f"at t = {t:.6g} s")
         if x.dtype != np.float64 or not x.flags.c_contiguous:
             x = np.ascontiguousarray(x, dtype=np.float64)
-        return self._rhs(float(t), x, self.theta)
+        return self._rhs(float(t), x, self.theta, self.work)
 
     def outputs(self, t: float, x: np.ndarray) -> np.ndarray:
         """All blocks' outputs (system order) at (t, x)."""
         return self.module.outputs(float(t), np.ascontiguousarray(x, dtype=np.float64),
-                                   self.theta)
+                                   self.theta, self.work)
 
     def trace(self, ts: np.ndarray, xs: np.ndarray) -> dict[str, np.ndarray]:
         """The recorded signals at the states ``xs`` (n, nstates) at times ``ts``."""
         ts = np.ascontiguousarray(ts, dtype=np.float64)
         xs = np.ascontiguousarray(np.reshape(xs, (len(ts), -1)), dtype=np.float64)
-        ys, V, pts = self.module.trace(ts, xs, self.theta, *self._trace_args)
+        ys, V, pts = self.module.trace(ts, xs, self.theta, self.work, *self._trace_args)
         return signals_from(ys, self.idx, V, pts)
 
 

@@ -4,12 +4,15 @@ The same tableau (taken from ``scipy.integrate.RK45`` when the engine module is
 written), the same error norm, step-size control, initial step and quartic dense
 output.  The functions below are templates: :mod:`posforce.simulation.engine`
 copies them into the generated engine module of a diagram, where the global
-``rhs`` is that diagram's compiled right-hand side, and compiles them there.
+``rhs_into(t, x, P, W, out)`` is that diagram's compiled right-hand side (it writes
+dx/dt into ``out`` and returns nothing), and compiles them there.
 
 :func:`rk45_advance` integrates until a stop time, a number of steps or a
 failure, and returns to Python, so that the runner can flush, draw progress and
 see Ctrl-C between chunks.  It fills the output grid from the dense output, and
 keeps every accepted step's end point and midpoint (the samples of the peaks).
+It allocates nothing: every temporary is a row of the caller's work array ``K``
+(``K_ROWS`` x n, see :func:`rk45_advance`).
 """
 
 from __future__ import annotations
@@ -30,23 +33,32 @@ ERROR_EXPONENT = -1.0 / (RK45.error_estimator_order + 1)
 INITIAL_ORDER = RK45.error_estimator_order
 
 
-def rhs(t, x, P):  # pragma: no cover - replaced by the diagram's compiled rhs
+#: rows of rk45_advance's work array K (the templates write the literal: the engine
+#: module gets only the constants engine.py lists)
+K_ROWS = 13
+
+
+def rhs_into(t, x, P, W, out):  # pragma: no cover - replaced by the diagram's compiled rhs
     raise RuntimeError("engine_rk45's functions run only inside a generated engine module")
-
-
-def rms(v):
-    """The root-mean-square norm of scipy's solvers."""
-    return np.sqrt(np.sum(v * v) / v.shape[0])
 
 
 def initial_trial_step(t0, y0, f0, t_bound, rtol, atol):
     """scipy's ``select_initial_step`` for RK45 (Hairer, Norsett, Wanner II.4), first half:
     the trial step h0 (the caller evaluates the right-hand side at t0 + h0, then calls
-    :func:`initial_step`; neither calls ``rhs``, so neither links the diagram's code)."""
+    :func:`initial_step`; neither calls ``rhs_into``, so neither links the diagram's
+    code).  Norms are scipy's RMS norm, scale = atol + |y0| rtol; no allocation."""
+    n = y0.shape[0]
     interval = abs(t_bound - t0)
-    scale = atol + np.abs(y0) * rtol
-    d0 = rms(y0 / scale)
-    d1 = rms(f0 / scale)
+    s0 = 0.0
+    s1 = 0.0
+    for i in range(n):
+        scale = atol + abs(y0[i]) * rtol
+        a = y0[i] / scale
+        b = f0[i] / scale
+        s0 += a * a
+        s1 += b * b
+    d0 = np.sqrt(s0 / n)
+    d1 = np.sqrt(s1 / n)
     if d0 < 1e-5 or d1 < 1e-5:
         h0 = 1e-6
     else:
@@ -56,10 +68,18 @@ def initial_trial_step(t0, y0, f0, t_bound, rtol, atol):
 
 def initial_step(t0, y0, f0, f1, h0, t_bound, rtol, atol):
     """The second half of ``select_initial_step``: f1 = rhs(t0 + h0, y0 + h0 f0)."""
+    n = y0.shape[0]
     interval = abs(t_bound - t0)
-    scale = atol + np.abs(y0) * rtol
-    d1 = rms(f0 / scale)
-    d2 = rms((f1 - f0) / scale) / h0
+    s1 = 0.0
+    s2 = 0.0
+    for i in range(n):
+        scale = atol + abs(y0[i]) * rtol
+        b = f0[i] / scale
+        c = (f1[i] - f0[i]) / scale
+        s1 += b * b
+        s2 += c * c
+    d1 = np.sqrt(s1 / n)
+    d2 = np.sqrt(s2 / n) / h0
     if d1 <= 1e-15 and d2 <= 1e-15:
         h1 = max(1e-6, h0 * 1e-3)
     else:
@@ -68,19 +88,37 @@ def initial_step(t0, y0, f0, f1, h0, t_bound, rtol, atol):
 
 
 def rk45_advance(state, y, f, K, t_bound, t_stop, max_steps, rtol, atol, max_state,
-                 budget, P, grid, out_y, peak_t, peak_y):  # P: the engine's theta
+                 budget, P, W, grid, out_y, peak_t, peak_y):
     """Integrate from ``state[0]`` until ``t_stop`` (or ``max_steps`` accepted steps).
 
     ``state`` = [t, h_abs, nfev, next grid index, number of peak samples, status]
     (float64, updated in place; h_abs = 0 at the start: the initial step is chosen as
     scipy does, with one evaluation); ``y``, ``f`` the state and its derivative at t
-    (updated in place); ``K`` the stage work array (7, n).  Grid points reached are
+    (updated in place).  ``P`` (the engine's theta) and ``W`` (its float64 work array)
+    are passed through to ``rhs_into(t, x, P, W, out)``.  Grid points reached are
     written into ``out_y``; each accepted step's end point and midpoint into
     ``peak_t``, ``peak_y`` (until they are full: the runner empties them).
-    Returns the status (RUNNING, DONE or a failure code).
+
+    ``K`` is the work array, float64, shape (K_ROWS = 13, n), C-contiguous; nothing
+    else is allocated.  Its rows:
+
+    - 0..6: the stages k1..k7 of the last step tried (row 6 = f(t + h, y_new));
+    - 7: the argument of the stage being evaluated (and y0 + h0 f0 for the
+      initial step, whose derivative goes into row 1);
+    - 8: y_new, the candidate end point of the step;
+    - 9..12: Q^T of the accepted step's dense output (row 9 + m = column m of
+      scipy's Q = K^T P): y(t + x h) = y + h sum_m x^(m+1) K[9 + m].
+
+    The error estimate and its scale are summed per component into a scalar and
+    need no row.  Returns the status (RUNNING, DONE or a failure code); raises
+    ValueError if K has fewer than 13 rows or not n columns.
     """
     A, B, C, E, Pd = TABLEAU_A, TABLEAU_B, TABLEAU_C, TABLEAU_E, TABLEAU_P
     n = y.shape[0]
+    if K.shape[0] < 13 or K.shape[1] != n:
+        raise ValueError("rk45_advance: the work array K must be of shape (13, n)")
+    ys = K[7]
+    yn = K[8]
     t = state[0]
     h_abs = state[1]
     nfev = int(state[2])
@@ -90,17 +128,19 @@ def rk45_advance(state, y, f, K, t_bound, t_stop, max_steps, rtol, atol, max_sta
     status = RUNNING
     if h_abs <= 0.0:
         h0 = initial_trial_step(t, y, f, t_bound, rtol, atol)
-        f1 = rhs(t + h0, y + h0 * f, P)
+        for i in range(n):
+            ys[i] = y[i] + h0 * f[i]
+        rhs_into(t + h0, ys, P, W, K[1])
         nfev += 1
-        h_abs = initial_step(t, y, f, f1, h0, t_bound, rtol, atol)
+        h_abs = initial_step(t, y, f, K[1], h0, t_bound, rtol, atol)
     while steps < max_steps and t < t_stop:
         min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
         if h_abs < min_step:
             h_abs = min_step
         accepted = False
         rejected = False
-        y_new = y
         h = h_abs
+        t_new = t
         while not accepted:
             if h_abs < min_step:
                 status = STEP_TOO_SMALL
@@ -114,25 +154,34 @@ def rk45_advance(state, y, f, K, t_bound, t_stop, max_steps, rtol, atol, max_sta
                 t_new = t_bound
             h = t_new - t
             h_abs = abs(h)
-            K[0] = f
+            for i in range(n):
+                K[0, i] = f[i]
             for s in range(1, 6):
-                dy = np.zeros(n)
-                for j in range(s):
-                    dy += A[s, j] * K[j]
-                K[s] = rhs(t + C[s] * h, y + h * dy, P)
-            dy = np.zeros(n)
-            for j in range(6):
-                dy += B[j] * K[j]
-            y_new = y + h * dy
-            f_new = rhs(t + h, y_new, P)
-            K[6] = f_new
+                for i in range(n):
+                    acc = 0.0
+                    for j in range(s):
+                        acc += A[s, j] * K[j, i]
+                    ys[i] = y[i] + h * acc
+                rhs_into(t + C[s] * h, ys, P, W, K[s])
+            for i in range(n):
+                acc = 0.0
+                for j in range(6):
+                    acc += B[j] * K[j, i]
+                yn[i] = y[i] + h * acc
+            rhs_into(t + h, yn, P, W, K[6])
             nfev += 6
-            err = np.zeros(n)
-            for j in range(7):
-                err += E[j] * K[j]
-            err *= h
-            scale = atol + np.maximum(np.abs(y), np.abs(y_new)) * rtol
-            error_norm = rms(err / scale)
+            # scipy: norm(h K^T E / (atol + max(|y|, |y_new|) rtol))
+            ssq = 0.0
+            for i in range(n):
+                acc = 0.0
+                for j in range(7):
+                    acc += E[j] * K[j, i]
+                a = abs(y[i])
+                b = abs(yn[i])
+                big = a if a >= b else b  # a NaN y_new gives a NaN scale, as np.maximum
+                e = h * acc / (atol + big * rtol)
+                ssq += e * e
+            error_norm = np.sqrt(ssq / n)
             if error_norm < 1.0:
                 if error_norm == 0.0:
                     factor = MAX_FACTOR
@@ -148,25 +197,33 @@ def rk45_advance(state, y, f, K, t_bound, t_stop, max_steps, rtol, atol, max_sta
         if not accepted:
             break
         # dense output on (t, t_new]: y(t + x h) = y + h Q [x, x^2, x^3, x^4], Q = K^T P
-        Q = np.zeros((n, 4))
-        for j in range(7):
-            for m in range(4):
-                Q[:, m] += K[j] * Pd[j, m]
+        for m in range(4):
+            for i in range(n):
+                acc = 0.0
+                for j in range(7):
+                    acc += K[j, i] * Pd[j, m]
+                K[9 + m, i] = acc
         while gi < grid.shape[0] and grid[gi] <= t_new:
-            xx = (grid[gi] - t) / h
-            out_y[gi] = y + h * (Q[:, 0] * xx + Q[:, 1] * xx ** 2 + Q[:, 2] * xx ** 3
-                                 + Q[:, 3] * xx ** 4)
+            x1 = (grid[gi] - t) / h
+            x2 = x1 * x1
+            x3 = x2 * x1
+            x4 = x3 * x1
+            for i in range(n):
+                out_y[gi, i] = y[i] + h * (K[9, i] * x1 + K[10, i] * x2 + K[11, i] * x3
+                                           + K[12, i] * x4)
             gi += 1
         if npk + 2 <= peak_t.shape[0]:
             peak_t[npk] = t + 0.5 * h
-            peak_y[npk] = y + h * (Q[:, 0] * 0.5 + Q[:, 1] * 0.25 + Q[:, 2] * 0.125
-                                   + Q[:, 3] * 0.0625)
             peak_t[npk + 1] = t_new
-            peak_y[npk + 1] = y_new
+            for i in range(n):
+                peak_y[npk, i] = y[i] + h * (K[9, i] * 0.5 + K[10, i] * 0.25
+                                             + K[11, i] * 0.125 + K[12, i] * 0.0625)
+                peak_y[npk + 1, i] = yn[i]
             npk += 2
         t = t_new
-        y[:] = y_new
-        f[:] = f_new
+        for i in range(n):
+            y[i] = yn[i]
+            f[i] = K[6, i]
         steps += 1
         big = 0.0
         finite = True
@@ -193,4 +250,4 @@ def rk45_advance(state, y, f, K, t_bound, t_stop, max_steps, rtol, atol, max_sta
 
 
 #: the templates the engine module compiles, in order
-TEMPLATES = (rms, initial_trial_step, initial_step, rk45_advance)
+TEMPLATES = (initial_trial_step, initial_step, rk45_advance)

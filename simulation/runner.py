@@ -36,6 +36,7 @@ from ..blocks.ports import as_matrix
 from ..blocks.position import lyapunov
 from ..errors import BudgetExceeded, IntegrationError
 from ..interrupts import hold_sigint, release_sigint
+from . import engine_rk45
 from .diagram import Diagram, build_diagram
 from .evaluate import CompiledDiagram
 from .metrics import summarize
@@ -58,11 +59,11 @@ FLUSH_WALL_S = 0.25
 CHUNK_STEPS = 256
 #: ``method = "auto"`` on the compiled engine: the solver of each case that integrates
 #: the paper's 20 s scenario fastest (benchmarks/diagram_speed.py).  The nonadaptive
-#: loop is stiff for an explicit method (the stabilized constraint, beta = 10, and the
-#: force loop's gains bound the step: RK45 needs ~5 times LSODA's evaluations); the
-#: adaptive one is not, and the compiled RK45 wins there.  On the python engine
-#: "auto" is LSODA.
-AUTO_METHODS = {"nonadaptive": "LSODA", "adaptive": "RK45"}
+#: loop is mildly stiff for an explicit method (a Jacobian eigenvalue near -120 1/s:
+#: RK45 needs ~4 times LSODA's evaluations), but the compiled RK45 evaluates the
+#: allocation-free right-hand side about 6 times cheaper than LSODA does from Python,
+#: so it wins in both cases.  On the python engine "auto" is LSODA.
+AUTO_METHODS = {"nonadaptive": "RK45", "adaptive": "RK45"}
 
 
 def resolve_method(method: str, case: str, compiled: bool) -> str:
@@ -194,10 +195,10 @@ class _Stepper:
         if self.compiled_rk:
             m = engine.module
             self.y = np.ascontiguousarray(x0, dtype=np.float64).copy()
-            self.f = m.rhs(0.0, self.y, engine.theta)
+            self.f = m.rhs(0.0, self.y, engine.theta, engine.work)
             # h_abs = 0: rk45_advance chooses the initial step (one evaluation)
             self.state = np.array([0.0, 0.0, 1.0, 1.0, 0.0, 0.0])
-            self.K = np.zeros((7, n))
+            self.K = np.zeros((engine_rk45.K_ROWS, n))
             self.out_y = np.zeros((grid.size, n))
             self.peak_t = np.zeros(2 * CHUNK_STEPS + 2)
             self.peak_y = np.zeros((2 * CHUNK_STEPS + 2, n))
@@ -221,10 +222,10 @@ class _Stepper:
     def _advance_compiled(self, t_stop: float):
         e, st = self.engine, self.state
         gi0 = int(st[3])
-        status = e.module.rk45_advance(st, self.y, self.f, self.K, self.horizon, t_stop,
-                                       CHUNK_STEPS, self.rtol, self.atol, MAX_STATE,
-                                       float(MAX_EVALS), e.theta, self.grid, self.out_y,
-                                       self.peak_t, self.peak_y)
+        status = e.module.advance(st, self.y, self.f, self.K, self.horizon, t_stop,
+                                  CHUNK_STEPS, self.rtol, self.atol, MAX_STATE,
+                                  float(MAX_EVALS), e.theta, e.work, self.grid, self.out_y,
+                                  self.peak_t, self.peak_y)
         self.t = float(st[0])
         gi, npk = int(st[3]), int(st[4])
         st[4] = 0.0

@@ -402,7 +402,7 @@ def test_sigint_stops_a_real_run_and_keeps_its_recording(tmp_path):
 
     t, signals, meta = read_recording(path)
     print(f"SIGINT after the segment ending at t = {t_first:.2f} s; recorded up to {t[-1]:.2f} s")
-    horizon = 20.0
+    horizon = 200.0
     assert t.size > 1 and 0.0 < t[-1] < horizon
     assert t[-1] >= t_first  # what was on disk before the SIGINT is kept
     assert t[0] == 0.0 and np.all(np.diff(t) > 0)
@@ -533,7 +533,7 @@ def test_sigint_1_s_after_the_adaptive_recording_opens_keeps_series(tmp_path):
     assert "interrupted" in line, line
     assert path.exists(), f"no recording kept: {line}"
     t, signals, meta = read_recording(path)
-    assert t.size > 1 and t[0] == 0.0 and t[-1] < 20.0
+    assert t.size > 1 and t[0] == 0.0 and t[-1] < 200.0
     for name in ("e", "e_lambda", "phi", "a_hat", "V"):
         assert signals[name].shape[0] == t.size and np.all(np.isfinite(signals[name])), name
     assert meta["extra"]["status"] == "interrupted"

@@ -509,11 +509,12 @@ def _arrays(model, point: dict[sp.Symbol, float]) -> dict[str, np.ndarray]:
 
 
 def _z_m1():
-    """The Z M1 of (23) the force block computes: :func:`posforce.blocks.force.z_m1`,
-    looked up at call time (what the block reads)."""
+    """The Z M1 of (23) the force block computes: :func:`posforce.blocks.force.z_m1`
+    (through :func:`~posforce.blocks.force.z_m1_of`, which looks it up at call time:
+    what the block reads)."""
     from ..blocks import force as force_block
 
-    return force_block.z_m1
+    return force_block.z_m1_of
 
 
 def _force_block_z_m1(model, numeric, extra: Sequence[sp.MatrixBase], samples: int,

@@ -541,13 +541,15 @@ def _force_terms(run: RunResult, scenario: Scenario) -> dict[str, np.ndarray]:
     for i, ti in enumerate(run.t):
         x = np.concatenate((q[i], dw[i]))
         _, MJ, MB, Mn, _, lam_free, lam_gain = core.terms(x, scenario.alpha, scenario.beta)
-        lam0[i] = contact(lam_free, lam_gain, up[i])
+        contact(lam_free, lam_gain, up[i], lam0[i])
         wd, dwd, ddwd, q_guess = desired_w(model, scenario.reference, float(ti), q_guess)
         _, M1, _, _, _, Jw, _ = model.fn.plant(q[i], dw[i], model.p)
         w = model.fn.zeta(q[i], model.p)[0]
         ZM1 = np.linalg.solve(Jw @ np.linalg.solve(M1, Jw.T), Jw)
         v[i] = ZM1 @ (ddwd - K1 @ (dw[i] - dwd) - K0 @ (w - wd))
-        ddw = MB @ u[i] + MJ @ contact(lam_free, lam_gain, u[i]) - Mn  # the plant's w_dd
+        lam_h = np.empty(k)
+        contact(lam_free, lam_gain, u[i], lam_h)
+        ddw = MB @ u[i] + MJ @ lam_h - Mn  # the plant's w_dd
         # the paper's (34) as printed: -Z M1 (e_w_dd + K1 e_w_d + K0 e_w)
         rhs34[i] = -ZM1 @ ((ddw - ddwd) + K1 @ (dw[i] - dwd) + K0 @ (w - wd))
     el = np.asarray(run.signals["e_lambda"], float)

@@ -189,7 +189,7 @@ def test_the_force_blocks_Z_M1_is_the_Z_of_23_times_M1(params, q, f):
     # against the plant's own M1 and J_w and the multiplier of a constrained solve
     m = numeric_model(params)
     M1f, Jwf = m.fn.force(q, m.p)[:2]
-    ZM1 = force_block.z_m1(M1f, Jwf)
+    ZM1 = force_block.z_m1_of(M1f, Jwf)
     P = outputs(m.fn.plant, q, np.zeros(4), m.p)
     M1, Jw = P["M1"], P["Jw"]
     L = outputs(m.fn.reduced, q, np.zeros(4), m.p)["L"]
@@ -247,7 +247,8 @@ def _recorded(monkeypatch, module, name: str) -> list[tuple]:
 
     @functools.wraps(real)
     def spy(*args):
-        calls.append(tuple(np.array(a, dtype=float, copy=True) for a in args))
+        calls.append(tuple(a if isinstance(a, tuple) else np.array(a, dtype=float, copy=True)
+                           for a in args))
         return real(*args)
 
     monkeypatch.setattr(module, name, spy)

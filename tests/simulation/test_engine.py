@@ -305,9 +305,10 @@ def test_the_compiled_schedule_is_the_python_one(scenario):
 
 
 def _variant_mismatches(fn, model, rng) -> list[str]:
-    """The generated bundles whose numba variant (``name_nb``, what the compiled kernels
-    call) differs from the Python function (what the verification checks) at random
-    points; run as Python, the variant is the very code numba compiles."""
+    """The generated bundles whose numba variants (``name_nb``, the tracer's, and
+    ``name_into``, what the compiled kernels call, given arrays full of NaN that it must
+    overwrite) differ from the Python function (what the verification checks) at random
+    points; run as Python, a variant is the very code numba compiles."""
     import inspect
 
     sizes = {"q": 7, "dq": 7, "ddq": 7, "dw": 4, "zr_d": 3, "zr_dd": 3}
@@ -318,10 +319,14 @@ def _variant_mismatches(fn, model, rng) -> list[str]:
                     for a in inspect.signature(getattr(fn, name)).parameters]
             want = getattr(fn, name)(*args)
             got = getattr(fn, name + "_nb")(*args)
-            if len(got) != len(want) or not all(
-                    g.shape == w.shape and np.allclose(g, w, rtol=1e-13, atol=1e-13)
-                    for g, w in zip(got, want, strict=True)):
-                bad.append(name)
+            into = tuple(np.full(w.shape, np.nan) for w in want)
+            getattr(fn, name + "_into")(*args, *into)
+            for variant, out in (("_nb", got), ("_into", into)):
+                if len(out) != len(want) or not all(
+                        g.shape == w.shape and np.allclose(g, w, rtol=1e-13, atol=1e-13)
+                        for g, w in zip(out, want, strict=True)):
+                    bad.append(name + variant)
+            if bad:
                 break
     return bad
 
@@ -330,7 +335,7 @@ def test_the_numba_variant_of_every_generated_function_equals_the_python_one(sce
     model = build_diagram(scenario, "adaptive").model
     rng = np.random.default_rng(5)
     assert _variant_mismatches(model.fn, model, rng) == []
-    assert model.jit.plant.py_func is model.fn.plant_nb  # what the kernels call
+    assert model.jit.plant_into.py_func is model.fn.plant_into  # what the kernels call
 
 
 def test_a_wrong_entry_in_a_numba_variant_is_caught(scenario, monkeypatch):
@@ -344,7 +349,21 @@ def test_a_wrong_entry_in_a_numba_variant_is_caught(scenario, monkeypatch):
         return (T, M1, *rest)
 
     monkeypatch.setattr(model.fn, "plant_nb", mutant)
-    assert _variant_mismatches(model.fn, model, np.random.default_rng(5)) == ["plant"]
+    assert _variant_mismatches(model.fn, model, np.random.default_rng(5)) == ["plant_nb"]
+
+
+def test_an_entry_an_into_variant_leaves_unwritten_is_caught(scenario, monkeypatch):
+    """plant_into must write every entry (zeros included): the kernels' work arrays hold
+    the last evaluation's values."""
+    model = build_diagram(scenario, "adaptive").model
+    real = model.fn.plant_into
+
+    def mutant(q, dw, p, T, M1, *rest):
+        real(q, dw, p, T, M1, *rest)
+        M1[0, 3] = np.nan  # as if the entry were skipped
+
+    monkeypatch.setattr(model.fn, "plant_into", mutant)
+    assert _variant_mismatches(model.fn, model, np.random.default_rng(5)) == ["plant_into"]
 
 
 def test_a_run_compiles_no_bundle_that_compiled_code_does_not_call(scenario):
@@ -359,19 +378,22 @@ def test_a_run_compiles_no_bundle_that_compiled_code_does_not_call(scenario):
     jit = d.model.jit
     # what compiled code calls: the kernels' fn.<bundle> and the tracer's drawing points
     called = set(re.findall(r"\bfn\.(\w+)\(", kernel_source(d.model)))
-    assert called == {"plant", "position", "force", "allocation", "zeta", "tangent", "reduced"}
+    assert called == {"plant_into", "position_into", "force_into", "allocation_into",
+                      "zeta_into", "tangent_into", "reduced"}
     assert f"from {jit.__name__} import drawing" in compiled_engine(d).path.read_text()
     # the others are dispatchers that were never compiled (numba compiles on first call)
     for name in ("energy", "generalized", "linearized", "platform", "kinematics"):
         assert getattr(jit, name).signatures == [], name
+        assert getattr(jit, name + "_into").signatures == [], name
 
 
-def test_method_auto_picks_the_compiled_rk45_only_where_it_is_faster(scenario):
+def test_method_auto_picks_the_compiled_rk45_where_it_is_faster(scenario):
     s = replace(scenario, horizon=0.1, segments=1, method="auto")
-    assert runner.AUTO_METHODS == {"nonadaptive": "LSODA", "adaptive": "RK45"}
+    assert runner.AUTO_METHODS == {"nonadaptive": "RK45", "adaptive": "RK45"}
     adaptive = simulate(s, "adaptive", progress=False)
     assert adaptive.summary["solver"] == "RK45 (compiled) [auto]"
-    assert simulate(s, "nonadaptive", progress=False).summary["solver"] == "LSODA [auto]"
+    assert (simulate(s, "nonadaptive", progress=False).summary["solver"]
+            == "RK45 (compiled) [auto]")
     slow = simulate(s, "adaptive", progress=False, engine="python")
     assert slow.summary["solver"] == "LSODA [auto]"
     rk = simulate(replace(s, method="RK45"), "adaptive", progress=False)

@@ -34,10 +34,10 @@ def with_transposed_Jw(force):
     return mutant
 
 
-def unweighted_z_m1(M1, Jw):
-    """(J_w J_w^T)^-1 J_w M1: the Z M1 of the unweighted pseudo-inverse (also a left
-    inverse of J_w^T, but not the Z of (23))."""
-    return np.linalg.solve(Jw @ Jw.T, Jw) @ M1
+def unweighted_z_m1(M1, Jw, out, work):
+    """(J_w J_w^T)^-1 J_w M1 into ``out``: the Z M1 of the unweighted pseudo-inverse (also
+    a left inverse of J_w^T, but not the Z of (23)); the signature of blocks.force.z_m1."""
+    out[:, :] = np.linalg.solve(Jw @ Jw.T, Jw) @ M1
 
 
 class _DropLastTerm(ast.NodeTransformer):

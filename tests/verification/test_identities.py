@@ -262,9 +262,9 @@ def test_the_Z_checks_evaluate_the_objects_the_compiled_force_kernel_calls(M, nu
     calls = []
     real = force_block.z_m1
 
-    def spy(M1, Jw):
+    def spy(M1, Jw, out, work):
         calls.append(M1.copy())
-        return real(M1, Jw)
+        real(M1, Jw, out, work)
 
     monkeypatch.setattr(force_block, "z_m1", spy)
     ids.check_Z_inverse(M, samples=3, numeric=numeric)
