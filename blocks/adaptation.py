@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .ports import Ports, block, f64
+from .ports import Ports, block, f64, state_out
 
 
 @njit(cache=True)
@@ -37,13 +37,6 @@ def projected(rate: np.ndarray, a_hat: np.ndarray, low: np.ndarray,
     for i in range(rate.shape[0]):
         frozen = (a_hat[i] <= low[i] and rate[i] < 0) or (a_hat[i] >= high[i] and rate[i] > 0)
         out[i] = 0.0 if frozen else rate[i]
-
-
-@njit(cache=True, _nrt=False)
-def adaptation_out(t, x, u, P, y):
-    """The adaptation block's output kernel: the estimate is its state."""
-    for i in range(x.shape[0]):
-        y[i] = x[i]
 
 
 @njit(cache=True, _nrt=False)
@@ -82,10 +75,10 @@ def adaptation_law(n_a: int, Gamma, projection=None, name: str = "adaptation"):
 
     def outfcn(t, x, u, params):
         y = np.empty(n_a)
-        adaptation_out(float(t), f64(x), f64(u), pack(params), y)
+        state_out(float(t), f64(x), f64(u), pack(params), y)
         return y
 
     return block(updfcn, outfcn, name=name, inputs=inp.labels, outputs=out.labels,
                  states=[f"a_hat_state[{i}]" for i in range(n_a)],
                  params={"adapt_Gamma": np.asarray(Gamma, float)},
-                 feedthrough=False, kernel=(adaptation_out, adaptation_upd, pack))
+                 feedthrough=False, kernel=(state_out, adaptation_upd, pack))

@@ -156,7 +156,8 @@ def plant_out(t, x, u, P, y):
 def plant_upd(t, x, u, P, dx):
     """The plant's state derivative (:func:`plant_derivative`) under the torque u."""
     T, MJ, MB, Mn, phi, lf, lg = cached_terms(x, P)
-    plant_derivative(x[7:11], u, T, MJ, MB, Mn, lf, lg, dx, P[5][10])
+    lam = P[5][10]  # plant_work's lambda_h
+    plant_derivative(x[7:11], u, T, MJ, MB, Mn, lf, lg, dx, lam)
 
 
 class PlantCore:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import control as ct
 import numpy as np
+from numba import njit
 
 
 def vec(name: str, n: int) -> list[str]:
@@ -84,6 +85,13 @@ def block(
     sys.feedthrough = feedthrough
     sys.kernel = kernel
     return sys
+
+
+@njit(cache=True, _nrt=False)
+def state_out(t, x, u, P, y):
+    """The output kernel of a block whose output is its state (adaptation, sensor)."""
+    for i in range(x.shape[0]):
+        y[i] = x[i]
 
 
 def as_matrix(value, n: int) -> np.ndarray:

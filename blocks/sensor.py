@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .ports import block, f64, vec
+from .ports import block, f64, state_out, vec
 
 
 @njit(cache=True)
@@ -25,13 +25,6 @@ def sensor_rate(lambda_h: np.ndarray, lambda_meas: np.ndarray, tau: float,
     """The sensor's lag: lambda_meas_dot = (lambda_h - lambda_meas) / tau."""
     for i in range(lambda_h.shape[0]):
         out[i] = (lambda_h[i] - lambda_meas[i]) / tau
-
-
-@njit(cache=True, _nrt=False)
-def sensor_out(t, x, u, P, y):
-    """The sensor block's output kernel: the measured force is its state."""
-    for i in range(x.shape[0]):
-        y[i] = x[i]
 
 
 @njit(cache=True, _nrt=False)
@@ -53,10 +46,10 @@ def force_sensor(k: int = 1, tau: float = 1e-3, name: str = "sensor"):
 
     def outfcn(t, x, u, params):
         y = np.empty(k)
-        sensor_out(float(t), f64(x), f64(u), pack(params), y)
+        state_out(float(t), f64(x), f64(u), pack(params), y)
         return y
 
     return block(updfcn, outfcn, name=name, inputs=vec("lambda_h", k),
                  outputs=vec("lambda_meas", k), states=vec("lambda_meas_state", k),
                  params={"sensor_tau": float(tau)}, feedthrough=False,
-                 kernel=(sensor_out, sensor_upd, pack))
+                 kernel=(state_out, sensor_upd, pack))

@@ -168,30 +168,23 @@ def engine_source(diagram: Diagram, compiled: CompiledDiagram
         return imports[key]
 
     consts: list[str] = []
-    # the work array W: all outputs y first, then each block's gathered inputs (where
-    # they are not one run of y)
-    work_size = [compiled.n_outputs]
+    # the work array W: all outputs y first, then the inputs of each block whose inputs
+    # are not one run of y, gathered
+    inputs_at: dict[int, int] = {}
+    work_size = compiled.n_outputs
+    for i, b in enumerate(compiled.blocks):
+        if _gather(b["in"], f"IN{i}", consts).startswith("y[IN"):
+            inputs_at[i] = work_size
+            work_size += b["in"].size
 
     def gather(i: int) -> tuple[list[str], str]:
         """Lines that gather block i's inputs from y, and the array that holds them."""
-        idx = compiled.blocks[i]["in"]
-        if idx.size == 0:
-            return [], "EMPTY"
-        if np.all(np.diff(idx) == 1):
-            return [], f"y[{int(idx[0])}:{int(idx[-1]) + 1}]"
-        name = f"IN{i}"
-        line = f"{name} = np.array({idx.tolist()!r}, dtype=np.int64)"
-        if line not in consts:
-            consts.append(line)
-        if not hasattr(gather, "at"):
-            gather.at = {}
-        if i not in gather.at:
-            gather.at[i] = work_size[0]
-            work_size[0] += idx.size
-        a = gather.at[i]
-        return ([f"    u{i} = W[{a}:{a + idx.size}]",
-                 f"    for j in range({idx.size}):",
-                 f"        u{i}[j] = y[{name}[j]]"], f"u{i}")
+        src = _gather(compiled.blocks[i]["in"], f"IN{i}", consts)
+        if i not in inputs_at:
+            return [], src
+        a, n = inputs_at[i], compiled.blocks[i]["in"].size
+        return ([f"    u{i} = W[{a}:{a + n}]", f"    for j in range({n}):",
+                 f"        u{i}[j] = {src[:-1]}[j]]"], f"u{i}")
 
     def block_lines(order: list[int], with_updates: bool) -> list[str]:
         lines, updates = [], []
@@ -286,7 +279,7 @@ def engine_source(diagram: Diagram, compiled: CompiledDiagram
             "import numpy as np", "from numba import njit", ""]
     head += [f"from {m} import {n} as {a}" for (m, n), a in imports.items()]
     text = "\n".join(
-        head + ["", "EMPTY = np.zeros(0)", f"WORK_SIZE = {work_size[0]}"] + consts + rk
+        head + ["", "EMPTY = np.zeros(0)", f"WORK_SIZE = {work_size}"] + consts + rk
         + ["", ""] + unpack + ["", "", "unpack = njit(cache=True)(unpack)", "", ""] + rhs
         + ["", "", "rhs = njit(cache=True)(rhs)", "", ""] + outputs
         + ["", "", "outputs = njit(cache=True)(outputs)", "", ""] + trace
