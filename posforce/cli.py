@@ -20,6 +20,7 @@ POSFORCE_DEBUG=1 for the traceback of a PosforceError too.
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import sys
@@ -458,5 +459,19 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
 
+def console() -> None:
+    """The console script: :func:`main`, then exit with its status.
+
+    Before the interpreter shuts down, every object is frozen out of the garbage
+    collector (``gc.freeze``): its final collections would otherwise traverse every
+    object of python-control, SciPy, Rerun and numba, 0.3-0.4 s of a 2.5 s run, for
+    memory the process returns anyway.  Modules are still torn down and ``atexit``
+    handlers still run (every file is closed by then).
+    """
+    code = main()
+    gc.freeze()
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

@@ -6,9 +6,31 @@ import math
 from collections.abc import Mapping
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 
 from .schema import _COLOURS, TIMELINE
+
+#: Rerun's Arrow type of a batch of line strips (list of fixed-size lists of 3 floats)
+_STRIPS_TYPE = rr.components.LineStrip3DBatch([np.zeros((2, 3))]).pa_array.type
+
+
+def strips_array(*groups: np.ndarray) -> pa.ListArray:
+    """Line strips as one Arrow array: per sample, the strips of every group in order.
+
+    Each group is an array (m, k, 3): one strip of k points per sample.  The result
+    holds, for sample 0, the strip of each group, then those of sample 1, ... -- what
+    ``[s for i in range(m) for s in (g[i] for g in groups)]`` gives, converted at once
+    instead of strip by strip (Rerun converts a list of strips one at a time: 12 000
+    conversions a run, most of the recording's cost).
+    """
+    m = groups[0].shape[0]
+    lengths = np.array([g.shape[1] for g in groups], dtype=np.int32)
+    flat = np.concatenate(groups, axis=1).astype(np.float32).reshape(-1)
+    offsets = np.zeros(m * lengths.size + 1, dtype=np.int32)
+    np.cumsum(np.tile(lengths, m), out=offsets[1:])
+    points = pa.FixedSizeListArray.from_arrays(pa.array(flat), type=_STRIPS_TYPE.value_type)
+    return pa.ListArray.from_arrays(pa.array(offsets), points, type=_STRIPS_TYPE)
 
 
 def _heading_frame(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -103,11 +125,11 @@ class World:
             [nose - 0.15 * heading + 0.1 * lateral, nose, nose - 0.15 * heading - 0.1 * lateral],
             axis=1,
         )
-        strips = [s for i in range(m) for s in (outline[i], shaft[i], head[i])]
         rec.send_columns(
             "/world/platform",
             indexes=idx,
-            columns=rr.LineStrips3D.columns(strips=strips).partition([3] * m),
+            columns=rr.LineStrips3D.columns(
+                strips=strips_array(outline, shaft, head)).partition([3] * m),
         )
         # wheels: circles in the heading/up plane, axle, spokes turning with phi_l / phi_r
         ang = np.linspace(0.0, 2 * np.pi, 33)
@@ -122,11 +144,11 @@ class World:
             return np.stack([c, tip], axis=1)
 
         sp_l, sp_r = spoke(wl, q[:, 3]), spoke(wr, q[:, 4])
-        strips = [s for i in range(m) for s in (circ_l[i], circ_r[i], axle[i], sp_l[i], sp_r[i])]
         rec.send_columns(
             "/world/wheels",
             indexes=idx,
-            columns=rr.LineStrips3D.columns(strips=strips).partition([5] * m),
+            columns=rr.LineStrips3D.columns(
+                strips=strips_array(circ_l, circ_r, axle, sp_l, sp_r)).partition([5] * m),
         )
         base, hinge, tip = sig["p_base"][k], sig["p_hinge"][k], sig["p_tip"][k]
         for path, p0, p1 in (("/world/link1", base, hinge), ("/world/link2", hinge, tip)):
@@ -134,7 +156,7 @@ class World:
             rec.send_columns(
                 path,
                 indexes=idx,
-                columns=rr.LineStrips3D.columns(strips=list(seg)).partition([1] * m),
+                columns=rr.LineStrips3D.columns(strips=strips_array(seg)).partition([1] * m),
             )
         rec.send_columns(
             "/world/tip", indexes=idx, columns=rr.Points3D.columns(positions=tip).partition([1] * m)
@@ -156,7 +178,7 @@ class World:
             rec.send_columns(
                 "/world/guidance_path",
                 indexes=idx,
-                columns=rr.LineStrips3D.columns(strips=list(seg)).partition([1] * m),
+                columns=rr.LineStrips3D.columns(strips=strips_array(seg)).partition([1] * m),
             )
             self._last_guidance = g[-1:]
 

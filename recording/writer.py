@@ -1,11 +1,16 @@
 """Record a run to a Rerun ``.rrd`` file (and optionally stream it to a viewer).
 
 A run is recorded segment by segment (see :mod:`posforce.simulation.metrics` for the signals);
-:class:`Recorder` writes each segment with ``send_columns`` on the timeline
-``sim_time`` (a duration, seconds) and flushes the file after every segment, so a
-run stopped midway (Ctrl-C included) leaves a readable file up to its last
-completed segment (a Ctrl-C during a segment, or while the recording is set up or
-closed, takes effect once that is done).  The file (and the stream to a viewer) is
+:class:`Recorder` writes the segments with ``send_columns`` on the timeline
+``sim_time`` (a duration, seconds) and flushes the file after each send.  It sends
+the first segment at once and then what has come in at most every ``send_every``
+seconds of wall time (0.25 s by default: each send costs a few milliseconds
+whatever its length, so a fast run sent segment by segment would spend most of its
+time recording), and everything pending when it is finished or closed.  A run
+stopped midway by Ctrl-C therefore leaves a readable file with every segment it
+handed over (a Ctrl-C during a send, or while the recording is set up or closed,
+takes effect once that is done); a process killed outright loses at most the last
+``send_every`` seconds.  The file (and the stream to a viewer) is
 created with the first sample, the static data first: a run closed before its first
 sample leaves no file.  :func:`posforce.recording.reader.read_recording` reads it
 back.  With ``connect`` (or ``spawn``) the same data also streams to a Rerun viewer;
@@ -17,11 +22,13 @@ The entity paths are listed in :mod:`posforce.recording.schema`.
 
 from __future__ import annotations
 
+import atexit
 import json
 import math
 import os
 import socket
 import sys
+import time
 import uuid
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -173,6 +180,7 @@ class Recorder:
         rate_3d: float | None = 30.0,
         force_scale: float | None = None,
         notify: Callable[[str], None] | None = None,
+        send_every: float = 0.25,
     ) -> None:
         self.notify = notify or _default_notify
         self.case = case
@@ -184,6 +192,10 @@ class Recorder:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.unknowns = list(self.static.get("unknowns") or [])
         self.rate_3d = rate_3d
+        #: wall seconds between two sends of pending segments (0: every segment at once)
+        self.send_every = float(send_every)
+        self._pending: list[tuple[np.ndarray, dict]] = []
+        self._last_send = -math.inf
         params = self.static.get("params") or {}
         self.r = float(self.static.get("r", params.get("r", 0.1)))
         self.l = float(self.static.get("l", params.get("l", 0.3)))
@@ -213,6 +225,9 @@ class Recorder:
         except BaseException:
             self._discard()
             raise
+        # a script that ends without closing its recorder (an uncaught Ctrl-C included)
+        # still writes what it handed over
+        atexit.register(self.close)
 
     def _open(self, case: str, params: Mapping, spawn: bool, connect) -> None:
         """The stream, with its static data held in memory until the first sample."""
@@ -352,14 +367,32 @@ class Recorder:
         if np.any(np.diff(t) < 0) or t[0] < self._t_last:
             raise ValueError("segment times go backwards")
         sig = {k: _as_2d(k, v, n) for k, v in signals.items() if v is not None and k in _RECORDED}
-        # a Ctrl-C arriving while the segment is sent takes effect once it is on disk
-        with sigint_deferred():
-            if not self._created:
-                self._attach()
-            self._send(t, sig)
+        self._pending.append((t, sig))
         self._t_last = float(t[-1])
         self.segments += 1
         self.samples += n
+        if time.perf_counter() - self._last_send >= self.send_every:
+            self.send_pending()
+
+    def send_pending(self) -> None:
+        """Send the segments logged since the last send, as one, and flush the file.
+
+        A Ctrl-C arriving meanwhile takes effect once they are on disk.
+        """
+        if not self._pending:
+            return
+        with sigint_deferred():
+            pending, self._pending = self._pending, []
+            if len(pending) == 1:
+                t, sig = pending[0]
+            else:
+                t = np.concatenate([p[0] for p in pending])
+                sig = {k: np.concatenate([p[1][k] for p in pending]) for k in pending[0][1]
+                       if all(k in p[1] for p in pending)}
+            if not self._created:
+                self._attach()
+            self._send(t, sig)
+        self._last_send = time.perf_counter()
 
     def _send(self, t: np.ndarray, sig: Mapping[str, np.ndarray]) -> None:
         rec = self.rec
@@ -402,6 +435,7 @@ class Recorder:
             raise RuntimeError(f"recording {self.path} is closed")
         data = dict(extra or {})
         with sigint_deferred():
+            self.send_pending()
             self.rec.log(
                 "/meta/extra",
                 rr.TextDocument(json.dumps(jsonable(data), indent=1), media_type="text/plain"),
@@ -420,8 +454,12 @@ class Recorder:
         """
         if self._closed:
             return
-        self._closed = True
+        atexit.unregister(self.close)
         with sigint_deferred():
+            try:
+                self.send_pending()
+            finally:
+                self._closed = True
             if self._created:
                 try:
                     self._flush(timeout_sec=10.0)

@@ -207,7 +207,7 @@ _WRITER = textwrap.dedent(
     from posforce.recording.writer import open_recording
     from tests.doubles import synthetic_run
     segs, static = synthetic_run(2000, 50, t_end=50.0)
-    rec = open_recording({path!r}, "nonadaptive", static)
+    rec = open_recording({path!r}, "nonadaptive", static, send_every={send_every})
     for k, (t, sig) in enumerate(segs):
         rec.log_segment(t, sig)
         print("segment", k, flush=True)
@@ -218,11 +218,17 @@ _WRITER = textwrap.dedent(
 )
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
-def test_interrupted_run_leaves_readable_file(tmp_path, sig):
+@pytest.mark.parametrize(("sig", "send_every"),
+                         [(signal.SIGINT, 0.25), (signal.SIGKILL, 0.0), (signal.SIGKILL, 0.25)],
+                         ids=["SIGINT", "SIGKILL-unbatched", "SIGKILL-batched"])
+def test_interrupted_run_leaves_readable_file(tmp_path, sig, send_every):
+    """A Ctrl-C keeps every segment handed over (the recorder is closed at exit); a
+    SIGKILL keeps what was sent: every segment when each is sent at once, at least the
+    first (sent at once) when sends are batched."""
     path = tmp_path / "interrupted.rrd"
+    script = _WRITER.format(root=str(ROOT), path=str(path), send_every=send_every)
     proc = subprocess.Popen(
-        [sys.executable, "-c", _WRITER.format(root=str(ROOT), path=str(path))],
+        [sys.executable, "-c", script],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -246,7 +252,8 @@ def test_interrupted_run_leaves_readable_file(tmp_path, sig):
         assert "KeyboardInterrupt" in err
     completed = 3 + out.count("segment")
     t, signals, meta = read_recording(path)
-    assert completed * 40 <= t.size < 2000  # 40 samples per segment
+    kept = 1 if (sig == signal.SIGKILL and send_every) else completed
+    assert kept * 40 <= t.size < 2000  # 40 samples per segment
     assert t.size % 40 == 0
     assert meta["extra"] is None
     problems = check_recording(t, signals, meta)
@@ -303,7 +310,8 @@ def test_sigint_during_a_segment_waits_for_it(tmp_path, monkeypatch):
     if sg.getsignal(sg.SIGINT) is not sg.default_int_handler:
         pytest.skip("SIGINT handler replaced by the test runner")
     segs, static = synthetic_run(300, 3, t_end=3.0)
-    rec = open_recording(tmp_path / "int.rrd", "nonadaptive", static, notify=lambda m: None)
+    rec = open_recording(tmp_path / "int.rrd", "nonadaptive", static, notify=lambda m: None,
+                         send_every=0.0)  # each segment sent as it comes
     rec.log_segment(*segs[0])
     send = recording.Recorder._send
 
@@ -325,7 +333,8 @@ def test_sigint_during_a_segment_waits_for_it(tmp_path, monkeypatch):
 
 def test_partial_last_segment_is_dropped(tmp_path):
     segs, static = synthetic_run(300, 3, t_end=3.0)
-    rec = open_recording(tmp_path / "part.rrd", "nonadaptive", static, notify=lambda m: None)
+    rec = open_recording(tmp_path / "part.rrd", "nonadaptive", static, notify=lambda m: None,
+                         send_every=0.0)
     rec.log_segment(*segs[0])
     rec.log_segment(*segs[1])
     t3, s3 = segs[2]
@@ -416,3 +425,32 @@ def test_one_free_suffix_for_all_of_a_runs_files(tmp_path):
     (tmp_path / "adaptive-1.rrd").write_bytes(b"")
     assert free_suffix(files) == "-2"
     assert free_suffix(files, force=True) == ""
+
+
+def test_a_batched_recording_reads_back_as_one_sent_segment_by_segment(tmp_path, monkeypatch):
+    sends = []
+    send = recording.Recorder._send
+    monkeypatch.setattr(recording.Recorder, "_send",
+                        lambda self, t, sig: (sends.append(t.size), send(self, t, sig)))
+    _record(tmp_path / "each.rrd", adaptive=True, segments=6, send_every=0.0)
+    assert sends == [100] * 6
+    sends.clear()
+    _record(tmp_path / "batched.rrd", adaptive=True, segments=6, send_every=1e9)
+    assert sends == [100, 500]  # the first at once, the rest when finished
+    t1, s1, m1 = read_recording(tmp_path / "each.rrd")
+    t2, s2, m2 = read_recording(tmp_path / "batched.rrd")
+    np.testing.assert_array_equal(t1, t2)
+    assert s1.keys() == s2.keys()
+    for k in s1:
+        np.testing.assert_array_equal(s1[k], s2[k])
+
+
+def test_closing_a_recorder_sends_what_it_holds(tmp_path):
+    segs, static = synthetic_run(600, 3, t_end=6.0)
+    rec = open_recording(tmp_path / "held.rrd", "nonadaptive", static, notify=lambda m: None,
+                         send_every=1e9)
+    for t, sig in segs:
+        rec.log_segment(t, sig)
+    rec.close()  # no finish: an interrupted run
+    t, _, meta = read_recording(rec.path)
+    assert t.size == 600 and meta["extra"] is None
