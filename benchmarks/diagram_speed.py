@@ -2,20 +2,21 @@
 
 Times the paper's 20 s scenario (both cases by default) through
   (a) the python engine (posforce.simulation.runner.simulate, engine="python": the
-      blocks' Python functions in the schedule of posforce.simulation.evaluate,
-      the scenario's solver),
+      blocks' Python functions, which call the blocks' compiled kernels, in the
+      schedule of posforce.simulation.evaluate, with scipy's LSODA),
   (b) plain control.input_output_response on the same diagram (--with-b: slow),
   (c) one hand-fused right-hand side written directly from the same generated
       functions, handed to scipy.integrate.solve_ivp.  It keeps its own deliberate
       copy of the laws (a baseline that must not share code with what it measures),
-  (d) the compiled engine with the scenario's solver (scipy stepping the compiled
-      right-hand side: the default path),
+  (d) the compiled engine with scipy's LSODA stepping the compiled right-hand side,
   (e) the compiled engine with the compiled RK45 integrator (method = "RK45"),
+  (e') the compiled engine with the compiled BDF integrator (method = "BDF":
+      posforce.simulation.engine_bdf, scipy's BDF step for step),
   (f) the compiled engine with method = "auto" (runner.AUTO_METHODS: per case the
-      faster of (d) and (e)),
+      fastest of (d), (e) and (e'); the scenario's default),
 and prints right-hand-side evaluations, microseconds per evaluation, integration
 and total wall time, the ratios to (a), and issue 8's targets for the integration
-wall time of the compiled engine (met or not).  (a), (c), (d), (e), (f) are
+wall time of the compiled engine (met or not).  (a), (c), (d), (e), (e'), (f) are
 alternated --repeat times and the best of each kept (the machine's noise only adds
 time).
 
@@ -127,7 +128,9 @@ TARGETS = {"adaptive": (0.1, 0.03), "nonadaptive": (0.02, None)}
 def _bench(sc, case: str, repeat: int, with_b: bool) -> None:
     grid = np.arange(0.0, sc.horizon + 0.5 * sc.output_dt, sc.output_dt)
     diagram = build_diagram(sc, case)
+    sc = replace(sc, method="LSODA")  # (a), (c), (d): scipy's LSODA
     rk = replace(sc, method="RK45")
+    bdf = replace(sc, method="BDF")
     auto = replace(sc, method="auto")
     best: dict[str, tuple] = {}
 
@@ -141,13 +144,15 @@ def _bench(sc, case: str, repeat: int, with_b: bool) -> None:
 
     simulate(sc, case, progress=False)  # load the compiled engine once (numba's cache)
     simulate(rk, case, progress=False)
+    simulate(bdf, case, progress=False)
     simulate(auto, case, progress=False)
     for _ in range(repeat):
         for key, label, scen, engine in (
                 ("a", f"python engine, {sc.method}", sc, "python"),
-                ("d", f"compiled engine, {sc.method} (default)", sc, "compiled"),
+                ("d", f"compiled engine, scipy {sc.method}", sc, "compiled"),
                 ("e", "compiled engine, compiled RK45", rk, "compiled"),
-                ("f", "compiled engine, method auto", auto, "compiled")):
+                ("e'", "compiled engine, compiled BDF", bdf, "compiled"),
+                ("f", "compiled engine, method auto (default)", auto, "compiled")):
             t0 = time.perf_counter()
             run = simulate(scen, case, progress=False, engine=engine)
             total = time.perf_counter() - t0
@@ -181,16 +186,16 @@ def _bench(sc, case: str, repeat: int, with_b: bool) -> None:
     print(f"{'path':44s} {'RHS evals':>10s} {'us/eval':>8s} {'integration s':>14s} "
           f"{'total s':>8s} {'integ./(a)':>10s}")
     a_int = best["a"][2]
-    for key in ("a", "b", "c", "d", "e", "f"):
+    for key in ("a", "b", "c", "d", "e", "e'", "f"):
         if key not in best:
             continue
         label, nfev, integ, total, _ = best[key]
         per = 1e6 * integ / nfev if nfev > 0 else float("nan")
-        print(f"({key}) {label:40s} {nfev:10d} {per:8.1f} {integ:14.4f} {total:8.3f} "
+        print(f"{'(' + key + ')':4s} {label:40s} {nfev:10d} {per:8.1f} {integ:14.4f} {total:8.3f} "
               f"{integ / a_int:10.3f}")
     x_a = best["a"][4]
     diffs = ", ".join(f"|x_{k} - x_a| = {np.max(np.abs(best[k][4] - x_a)):.1e}"
-                      for k in ("c", "d", "e", "f", "b") if k in best)
+                      for k in ("c", "d", "e", "e'", "f", "b") if k in best)
     print(f"final states: {diffs}")
     wall_target, ratio_target = TARGETS[case]
     f_int = best["f"][2]

@@ -462,12 +462,17 @@ def main(argv: list[str] | None = None) -> int:
 def console() -> None:
     """The console script: :func:`main`, then exit with its status.
 
-    Before the interpreter shuts down, every object is frozen out of the garbage
-    collector (``gc.freeze``): its final collections would otherwise traverse every
-    object of python-control, SciPy, Rerun and numba, 0.3-0.4 s of a 2.5 s run, for
-    memory the process returns anyway.  Modules are still torn down and ``atexit``
-    handlers still run (every file is closed by then).
+    Two settings of the cyclic garbage collector, for a short process that imports
+    python-control, SciPy, Rerun and numba (a million objects): full collections only
+    after 100 collections of the middle generation instead of 10 (during the imports
+    Python otherwise traverses everything four times, 0.13 s of a 2.5 s run; the young
+    generations are still collected as usual), and, before the interpreter shuts down,
+    every object frozen out of the collector (``gc.freeze``: its final collections
+    would cost another 0.3-0.4 s, for memory the process returns anyway).  Modules are
+    still torn down and ``atexit`` handlers still run (every file is closed by then).
     """
+    young, middle, _ = gc.get_threshold()
+    gc.set_threshold(young, middle, 100)
     code = main()
     gc.freeze()
     sys.exit(code)

@@ -6,8 +6,9 @@ computes), :func:`compiled_engine` writes one module into the cache directory of
 the generated code: a right-hand side that calls every block's compiled kernel
 (:mod:`posforce.blocks.kernels`) in schedule order, an output function of all
 block outputs, the tracing of the recorded signals (with the Lyapunov function and
-the drawing points) and the compiled Dormand-Prince integrator
-(:mod:`posforce.simulation.engine_rk45`), each ``njit(cache=True)``.  Nothing in
+the drawing points) and the compiled integrators, Dormand-Prince
+(:mod:`posforce.simulation.engine_rk45`) and BDF (:mod:`posforce.simulation.engine_bdf`),
+each ``njit(cache=True)``.  Nothing in
 the right-hand side allocates: every kernel writes into the array it is given (a
 block's outputs into the engine's work array ``W``, its state derivative into
 ``dx``), with the blocks' own work arrays in their parameter tuples, which
@@ -31,7 +32,7 @@ import numpy as np
 
 from ..blocks.kernels import kernels
 from ..derivation import codegen
-from . import engine_rk45
+from . import engine_bdf, engine_rk45
 from .diagram import Diagram
 from .evaluate import CompiledDiagram
 
@@ -263,13 +264,28 @@ def engine_source(diagram: Diagram, compiled: CompiledDiagram
         "                        max_state, budget, unpack(theta), W, grid, out_y, peak_t,",
         "                        peak_y)",
     ]
+    advance_bdf = [
+        "def advance_bdf(state, y, f, K, M, t_bound, t_stop, max_steps, rtol, atol, max_state,",
+        "                budget, theta, W, grid, out_y, peak_t, peak_y):",
+        '    """bdf_advance with the blocks\' tuples unpacked once per chunk."""',
+        "    return bdf_advance(state, y, f, K, M, t_bound, t_stop, max_steps, rtol, atol,",
+        "                       max_state, budget, unpack(theta), W, grid, out_y, peak_t,",
+        "                       peak_y)",
+    ]
     T = engine_rk45.TABLEAU
     rk = [f"TABLEAU_{k} = np.array({v.tolist()!r}, dtype=np.float64)" for k, v in T.items()]
     rk += [f"{k} = {getattr(engine_rk45, k)!r}" for k in
            ("RUNNING", "DONE", "STEP_TOO_SMALL", "DIVERGED", "BUDGET", "SAFETY", "MIN_FACTOR",
             "MAX_FACTOR", "ERROR_EXPONENT", "INITIAL_ORDER", "K_ROWS")]
+    rk += [f"BDF_{k} = np.array({v.tolist()!r}, dtype=np.float64)"
+           for k, v in engine_bdf.BDF_COEFFICIENTS.items()]
+    rk += [f"{k} = {getattr(engine_bdf, k)!r}" for k in
+           ("MAX_ORDER", "NEWTON_MAXITER", "BDF_MIN_FACTOR", "BDF_MAX_FACTOR", "EPS",
+            "NUM_JAC_DIFF_REJECT", "NUM_JAC_DIFF_SMALL", "NUM_JAC_DIFF_BIG",
+            "NUM_JAC_MIN_FACTOR", "NUM_JAC_FACTOR_INCREASE", "NUM_JAC_FACTOR_DECREASE",
+            "BDF_K_ROWS", "BDF_M_ROWS", "BDF_STATE_SIZE")]
     rk_src = []
-    for func in engine_rk45.TEMPLATES:
+    for func in engine_rk45.TEMPLATES + engine_bdf.TEMPLATES:
         rk_src += ["", "", textwrap.dedent(inspect.getsource(func)),
                    f"{func.__name__} = njit(cache=True, _nrt=False)({func.__name__})"]
 
@@ -284,7 +300,8 @@ def engine_source(diagram: Diagram, compiled: CompiledDiagram
         + ["", "", "rhs = njit(cache=True)(rhs)", "", ""] + outputs
         + ["", "", "outputs = njit(cache=True)(outputs)", "", ""] + trace
         + ["", "", "trace = njit(cache=True)(trace)"] + rk_src
-        + ["", ""] + advance + ["", "", "advance = njit(cache=True)(advance)"]) + "\n"
+        + ["", ""] + advance + ["", "", "advance = njit(cache=True)(advance)"]
+        + ["", ""] + advance_bdf + ["", "", "advance_bdf = njit(cache=True)(advance_bdf)"]) + "\n"
     return text, packs, layout
 
 
@@ -294,7 +311,8 @@ class CompiledEngine:
     Attributes
     ----------
     module : the generated, compiled module (``unpack``, ``rhs_into``, ``rhs``,
-        ``outputs``, ``trace``, ``rk45_advance``, ``advance``).
+        ``outputs``, ``trace``, ``rk45_advance``, ``advance``, ``bdf_advance``,
+        ``advance_bdf``).
     theta : the float data of the blocks' kernel parameters, flat (see
         :class:`ParameterLayout`); :meth:`set_params` refills it.
     nfev : right-hand-side evaluations through :meth:`rhs` and the integrator.

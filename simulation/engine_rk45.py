@@ -66,8 +66,9 @@ def initial_trial_step(t0, y0, f0, t_bound, rtol, atol):
     return min(h0, interval)
 
 
-def initial_step(t0, y0, f0, f1, h0, t_bound, rtol, atol):
-    """The second half of ``select_initial_step``: f1 = rhs(t0 + h0, y0 + h0 f0)."""
+def initial_step(t0, y0, f0, f1, h0, t_bound, rtol, atol, order):
+    """The second half of ``select_initial_step``: f1 = rhs(t0 + h0, y0 + h0 f0);
+    ``order`` is the method's error estimator order (RK45: INITIAL_ORDER = 4, BDF: 1)."""
     n = y0.shape[0]
     interval = abs(t_bound - t0)
     s1 = 0.0
@@ -83,7 +84,7 @@ def initial_step(t0, y0, f0, f1, h0, t_bound, rtol, atol):
     if d1 <= 1e-15 and d2 <= 1e-15:
         h1 = max(1e-6, h0 * 1e-3)
     else:
-        h1 = (0.01 / max(d1, d2)) ** (1.0 / (INITIAL_ORDER + 1))
+        h1 = (0.01 / max(d1, d2)) ** (1.0 / (order + 1))
     return min(100.0 * h0, h1, interval)
 
 
@@ -132,7 +133,7 @@ def rk45_advance(state, y, f, K, t_bound, t_stop, max_steps, rtol, atol, max_sta
             ys[i] = y[i] + h0 * f[i]
         rhs_into(t + h0, ys, P, W, K[1])
         nfev += 1
-        h_abs = initial_step(t, y, f, K[1], h0, t_bound, rtol, atol)
+        h_abs = initial_step(t, y, f, K[1], h0, t_bound, rtol, atol, INITIAL_ORDER)
     while steps < max_steps and t < t_stop:
         min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
         if h_abs < min_step:

@@ -4,10 +4,11 @@ The horizon is integrated by one adaptive solver over the diagram, on one of two
 engines (``[simulation] engine``, ``--engine``):
 
 * ``"compiled"`` (default): the diagram's compiled engine
-  (:mod:`posforce.simulation.engine`).  With ``method = "RK45"`` the integrator is
-  compiled too (:mod:`posforce.simulation.engine_rk45`, scipy's RK45 step for
-  step) and returns to Python in chunks; any other method is scipy's solver
-  stepping the compiled right-hand side.  A diagram with a block that has no
+  (:mod:`posforce.simulation.engine`).  With ``method = "RK45"`` or ``"BDF"`` the
+  integrator is compiled too (:mod:`posforce.simulation.engine_rk45`,
+  :mod:`posforce.simulation.engine_bdf`: scipy's RK45 and BDF step for step) and
+  returns to Python in chunks; any other method is scipy's solver stepping the
+  compiled right-hand side.  A diagram with a block that has no
   kernel (a user's own Python block) runs on the python engine, with one line on
   stderr saying so.
 * ``"python"``: scipy's solver stepping the blocks' Python functions in the
@@ -36,7 +37,7 @@ from ..blocks.ports import as_matrix
 from ..blocks.position import lyapunov
 from ..errors import BudgetExceeded, IntegrationError
 from ..interrupts import hold_sigint, release_sigint
-from . import engine_rk45
+from . import engine_bdf, engine_rk45
 from .diagram import Diagram, build_diagram
 from .evaluate import CompiledDiagram
 from .metrics import summarize
@@ -57,13 +58,20 @@ MAX_EVALS = 2_000_000
 FLUSH_WALL_S = 0.25
 #: accepted steps the compiled integrator takes before it returns to Python
 CHUNK_STEPS = 256
-#: ``method = "auto"`` on the compiled engine: the solver of each case that integrates
-#: the paper's 20 s scenario fastest (benchmarks/diagram_speed.py).  The nonadaptive
-#: loop is mildly stiff for an explicit method (a Jacobian eigenvalue near -120 1/s:
-#: RK45 needs ~4 times LSODA's evaluations), but the compiled RK45 evaluates the
-#: allocation-free right-hand side about 6 times cheaper than LSODA does from Python,
-#: so it wins in both cases.  On the python engine "auto" is LSODA.
-AUTO_METHODS = {"nonadaptive": "RK45", "adaptive": "RK45"}
+#: the methods the compiled engine integrates with a compiled integrator (scipy's, step
+#: for step: engine_rk45, engine_bdf); any other runs scipy's solver on the compiled rhs
+COMPILED = ("RK45", "BDF")
+#: ``method = "auto"`` on the compiled engine: the compiled integrator of each case that
+#: integrates the paper's 20 s scenario fastest (benchmarks/diagram_speed.py, best of 2
+#: to 4 alternated runs).  The nonadaptive loop is mildly stiff (a Jacobian eigenvalue
+#: near -120 1/s): the compiled RK45 needs 15158 evaluations (0.038 s of integration,
+#: 0.090 s in all), the compiled BDF 3185 with its 98 Jacobians (0.010 s, 0.045 s).  In
+#: the adaptive start-up transient (oscillatory eigenvalues ~ 24 +- 2570j) BDF takes
+#: more and smaller steps: 21582 evaluations in 0.063 s of integration, RK45 29996 in
+#: 0.074 s, but with twice the steps' samples to trace the whole run takes longer
+#: (0.157 s against RK45's 0.142 s) and lands farther from LSODA's final state
+#: (2.5e-3 against 8.1e-4): RK45 there.  On the python engine "auto" is LSODA.
+AUTO_METHODS = {"nonadaptive": "BDF", "adaptive": "RK45"}
 
 
 def resolve_method(method: str, case: str, compiled: bool) -> str:
@@ -98,6 +106,9 @@ class RunResult:
     dense: dict = field(default_factory=dict)
     #: the engine the run used ("compiled" or "python")
     engine: str = "python"
+    #: the integration method the run used (``method = "auto"`` resolved), a name scipy's
+    #: ``solve_ivp`` knows ("RK45", "BDF", "LSODA", ...; compiled or not: ``extra["solver"]``)
+    method: str = ""
 
 
 class Tracer:
@@ -171,7 +182,7 @@ def _engine_for(diagram: Diagram, compiled: CompiledDiagram, name: str):
 
 
 class _Stepper:
-    """One step-by-step integration (scipy's solver, or the compiled RK45 in chunks).
+    """One step-by-step integration (scipy's solver, or the compiled RK45 or BDF in chunks).
 
     ``advance(t_stop)`` integrates to ``t_stop`` at most (chunks of the compiled
     integrator may stop earlier) and returns the new grid points (times, states) and
@@ -187,18 +198,27 @@ class _Stepper:
         self.horizon = float(scenario.horizon)
         self.rtol, self.atol = float(scenario.rtol), float(scenario.atol)
         self.method = method
-        self.compiled_rk = engine is not None and method == "RK45"
+        #: the compiled integrator that steps the run (None: scipy's solver)
+        self.compiled_method = method if engine is not None and method in COMPILED else None
         self.t = 0.0
         self.next_grid = 1
         self.done = False
         n = x0.size
-        if self.compiled_rk:
+        if self.compiled_method is not None:
             m = engine.module
             self.y = np.ascontiguousarray(x0, dtype=np.float64).copy()
             self.f = m.rhs(0.0, self.y, engine.theta, engine.work)
-            # h_abs = 0: rk45_advance chooses the initial step (one evaluation)
-            self.state = np.array([0.0, 0.0, 1.0, 1.0, 0.0, 0.0])
-            self.K = np.zeros((engine_rk45.K_ROWS, n))
+            if self.compiled_method == "RK45":
+                # h_abs = 0: rk45_advance chooses the initial step (one evaluation)
+                self.state = np.array([0.0, 0.0, 1.0, 1.0, 0.0, 0.0])
+                self.K = np.zeros((engine_rk45.K_ROWS, n))
+            else:
+                # t, h_abs = 0 (bdf_advance chooses the initial step and evaluates the
+                # first Jacobian), nfev, next grid index, peaks, status, order 1, ...
+                self.state = np.zeros(engine_bdf.BDF_STATE_SIZE)
+                self.state[2:7] = (1.0, 1.0, 0.0, 0.0, 1.0)
+                self.K = np.zeros((engine_bdf.BDF_K_ROWS, n))
+                self.M = np.zeros((engine_bdf.BDF_M_ROWS, n, n))
             self.out_y = np.zeros((grid.size, n))
             self.peak_t = np.zeros(2 * CHUNK_STEPS + 2)
             self.peak_y = np.zeros((2 * CHUNK_STEPS + 2, n))
@@ -210,22 +230,45 @@ class _Stepper:
 
     @property
     def nfev(self) -> int:
-        if self.compiled_rk:
+        if self.compiled_method is not None:
             return int(self.state[2])
         return int(self.owner.nfev)
 
+    def load(self) -> None:
+        """Load the compiled integrator from numba's cache (a first call, of no step, on
+        copies of the integration's arrays), so that the integration's clock does not
+        count it (~0.05-0.1 s)."""
+        if self.compiled_method is None:
+            return
+        e, n = self.engine, self.y.size
+        state, y, f, K = self.state.copy(), self.y.copy(), self.f.copy(), self.K.copy()
+        grid, out_y = self.grid[:1], np.zeros((1, n))
+        peak_t, peak_y = np.zeros(2), np.zeros((2, n))
+        common = (0.0, 0, self.rtol, self.atol, MAX_STATE, float(MAX_EVALS), e.theta,
+                  e.work.copy(), grid, out_y, peak_t, peak_y)
+        if self.compiled_method == "RK45":
+            e.module.advance(state, y, f, K, self.horizon, *common)
+        else:
+            e.module.advance_bdf(state, y, f, K, self.M.copy(), self.horizon, *common)
+
     def advance(self, t_stop: float):
-        if self.compiled_rk:
+        if self.compiled_method is not None:
             return self._advance_compiled(t_stop)
         return self._advance_scipy()
 
     def _advance_compiled(self, t_stop: float):
         e, st = self.engine, self.state
         gi0 = int(st[3])
-        status = e.module.advance(st, self.y, self.f, self.K, self.horizon, t_stop,
-                                  CHUNK_STEPS, self.rtol, self.atol, MAX_STATE,
-                                  float(MAX_EVALS), e.theta, e.work, self.grid, self.out_y,
-                                  self.peak_t, self.peak_y)
+        if self.compiled_method == "RK45":
+            status = e.module.advance(st, self.y, self.f, self.K, self.horizon, t_stop,
+                                      CHUNK_STEPS, self.rtol, self.atol, MAX_STATE,
+                                      float(MAX_EVALS), e.theta, e.work, self.grid,
+                                      self.out_y, self.peak_t, self.peak_y)
+        else:
+            status = e.module.advance_bdf(st, self.y, self.f, self.K, self.M, self.horizon,
+                                          t_stop, CHUNK_STEPS, self.rtol, self.atol,
+                                          MAX_STATE, float(MAX_EVALS), e.theta, e.work,
+                                          self.grid, self.out_y, self.peak_t, self.peak_y)
         self.t = float(st[0])
         gi, npk = int(st[3]), int(st[4])
         st[4] = 0.0
@@ -369,6 +412,9 @@ def simulate(
             t0 = time.perf_counter()
             stepper = _Stepper(owner, eng, scenario, diagram.x0, grid, method)
             integration_s += time.perf_counter() - t0
+            t0 = time.perf_counter()
+            stepper.load()
+            compile_s += time.perf_counter() - t0
             seg = 0
             while not stepper.done:
                 t0 = time.perf_counter()
@@ -418,6 +464,12 @@ def simulate(
             if status != "completed":
                 # points integrated since the last flush are dropped
                 pending_t.clear(), pending_x.clear(), peak_t.clear(), peak_x.clear()
+            if recorder is not None and hasattr(recorder, "send_pending"):
+                # a recorder that batches its sends (posforce.recording.writer.Recorder)
+                # sends what it holds now, on the recording's clock, not in finish()
+                t0 = time.perf_counter()
+                recorder.send_pending()
+                record_s += time.perf_counter() - t0
             if progress:
                 sys.stderr.write("\n")
         wall = time.perf_counter() - wall0
@@ -444,7 +496,7 @@ def simulate(
             "record_wall_s": round(record_s, 4),
             "compile_wall_s": round(compile_s, 4),
             "total_wall_s": round(wall, 4),
-            "solver": method + (" (compiled)" if eng is not None and method == "RK45" else "")
+            "solver": method + (" (compiled)" if eng is not None and method in COMPILED else "")
             + (" [auto]" if scenario.method == "auto" else ""),
             "engine": "compiled" if eng is not None else "python",
             "force_loop": force_loop or scenario.force_loop,
@@ -461,7 +513,7 @@ def simulate(
     return RunResult(case=case, t=t, signals=signals, summary=summary, status=status,
                      message=message, extra=extra, unknowns=list(scenario.unknowns),
                      a_true=[float(v) for v in diagram.a_true], dense_t=d_t, dense=dense,
-                     engine=extra["engine"])
+                     engine=extra["engine"], method=method)
 
 
 def desired_path(scenario: Scenario, n: int = 1000) -> np.ndarray:

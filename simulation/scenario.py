@@ -151,7 +151,7 @@ class Scenario:
     horizon: float = 20.0
     rtol: float = 1e-6
     atol: float = 1e-8
-    method: str = "LSODA"
+    method: str = "auto"
     segments: int = 40
     output_dt: float = 0.01
     #: how the diagram is evaluated: "compiled" (numba, posforce.simulation.engine) or

@@ -132,25 +132,34 @@ def test_at_tight_tolerances_the_engines_agree_to_1e_8_of_each_peak(case):
     """rtol 1e-10, atol 1e-12, against the python engine's DOP853, transient included.
 
     The same solver on the compiled engine agrees to 1e-8; another solver (the compiled
-    RK45, LSODA) too in the nonadaptive case, while in the adaptive transient the
+    RK45 and BDF, LSODA) too in the nonadaptive case, while in the adaptive transient the
     reference's own integration error is larger than that (DOP853 at rtol 1e-10 and at
     1e-12 differ by 6e-8 of the peak of b_hat), so there they agree to 1e-6.
     """
     s = replace(paper_scenario(), horizon=0.5, segments=2, rtol=1e-10, atol=1e-12)
     ref = simulate(replace(s, method="DOP853"), case, engine="python", progress=False)
     assert ref.engine == "python"
-    for method in ("DOP853", "RK45", "LSODA"):
+    for method in ("DOP853", "RK45", "BDF", "LSODA"):
         run = simulate(replace(s, method=method), case, engine="compiled", progress=False)
         assert run.engine == "compiled"
+        assert run.summary["solver"].endswith("(compiled)") == (method in ("RK45", "BDF"))
         rel = 1e-8 if method == "DOP853" or case == "nonadaptive" else 1e-6
         _agree(run, ref, rel)
 
 
 def test_at_default_tolerances_the_engines_agree_after_the_transient():
+    """The default path (method auto: the compiled BDF nonadaptive, the compiled RK45
+    adaptive) against the python engine with scipy's solver of the same method.  (Two
+    different methods at rtol 1e-6 differ by their own errors, ~1e-6 of the peak: the
+    engines would not be what is compared.)"""
     s = replace(paper_scenario(), horizon=4.0, segments=4)
+    assert s.method == "auto"
     for case, rel, after in (("nonadaptive", 1e-6, 0.0), ("adaptive", 1e-3, 2.0)):
         fast = simulate(s, case, progress=False)
-        slow = simulate(s, case, engine="python", progress=False)
+        method = runner.AUTO_METHODS[case]
+        assert fast.summary["solver"] == f"{method} (compiled) [auto]"
+        slow = simulate(replace(s, method=method), case, engine="python", progress=False)
+        assert slow.summary["solver"] == method
         _agree(fast, slow, rel, after)
 
 
@@ -387,15 +396,16 @@ def test_a_run_compiles_no_bundle_that_compiled_code_does_not_call(scenario):
         assert getattr(jit, name + "_into").signatures == [], name
 
 
-def test_method_auto_picks_the_compiled_rk45_where_it_is_faster(scenario):
+def test_method_auto_picks_the_faster_compiled_integrator_of_each_case(scenario):
     s = replace(scenario, horizon=0.1, segments=1, method="auto")
-    assert runner.AUTO_METHODS == {"nonadaptive": "RK45", "adaptive": "RK45"}
+    assert runner.AUTO_METHODS == {"nonadaptive": "BDF", "adaptive": "RK45"}
     adaptive = simulate(s, "adaptive", progress=False)
     assert adaptive.summary["solver"] == "RK45 (compiled) [auto]"
-    assert (simulate(s, "nonadaptive", progress=False).summary["solver"]
-            == "RK45 (compiled) [auto]")
+    nonadaptive = simulate(s, "nonadaptive", progress=False)
+    assert nonadaptive.summary["solver"] == "BDF (compiled) [auto]"
     slow = simulate(s, "adaptive", progress=False, engine="python")
     assert slow.summary["solver"] == "LSODA [auto]"
     rk = simulate(replace(s, method="RK45"), "adaptive", progress=False)
     np.testing.assert_array_equal(rk.signals["q"], adaptive.signals["q"])
-    assert scenario_from_dict({"simulation": {"method": "auto"}}).method == "auto"
+    bdf = simulate(replace(s, method="BDF"), "nonadaptive", progress=False)
+    np.testing.assert_array_equal(bdf.signals["q"], nonadaptive.signals["q"])
