@@ -642,8 +642,14 @@ def _size(nbytes: float) -> str:
 
 
 def _check_limits(s: Scenario, reader: _Reader) -> None:
-    """Bounds on the horizon, the number of samples, the segments and the memory."""
+    """The solver's numbers positive (a scenario changed in Python is not read by the
+    file's checks), bounds on the horizon, the number of samples, the segments and the
+    memory."""
     where = reader.where
+    for key in ("horizon", "rtol", "atol", "output_dt"):
+        value = getattr(s, key)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise reader.fail(f"{where('simulation', key, value)}: must be positive")
     if s.horizon > MAX_HORIZON:
         raise reader.fail(f"{where('simulation', 'horizon', s.horizon)}: exceeds the limit "
                           f"of {MAX_HORIZON:g} s of one run")

@@ -358,3 +358,15 @@ def test_simulate_refuses_a_scenario_changed_in_python_beyond_the_limits():
 
     with pytest.raises(ScenarioError, match=r"\[simulation\] horizon = 1000000000\.0: exceeds"):
         simulate(replace(paper_scenario(), horizon=1e9), "nonadaptive")
+
+
+@pytest.mark.parametrize(("key", "value"), [("atol", 0.0), ("rtol", -1e-6),
+                                            ("output_dt", float("nan")), ("horizon", 0.0)])
+def test_a_solver_number_changed_in_python_to_zero_or_less_is_refused(key, value):
+    """The compiled integrators divide by atol + rtol |y|: a ZeroDivisionError otherwise."""
+    from dataclasses import replace
+
+    from posforce.simulation.runner import simulate
+
+    with pytest.raises(ScenarioError, match=rf"\[simulation\] {key} = {value}: must be positive"):
+        simulate(replace(paper_scenario(), **{"horizon": 0.1, key: value}), "nonadaptive")
