@@ -6,8 +6,10 @@ cold: empty cache directories (POSFORCE_CACHE_DIR and NUMBA_CACHE_DIR), so the
       them; warm: a later process with the same cache,
       which imports the generated modules (never SymPy) and loads every compiled
       function from numba's cache.  Printed: the process's wall time, the time to
-      the numeric model, the time to a compiled engine ready to run (both cases),
-      and whether SymPy was imported.
+      the numeric model, the time to both cases' compiled engines ready and run for
+      10 ms (the diagram built, the engine module imported, what a run calls --
+      the tracer and the compiled integrator of method auto -- loaded from numba's
+      cache: the engines' start-up), and whether SymPy was imported.
 
     python benchmarks/model_loading.py
 """
@@ -24,13 +26,12 @@ PROBE = (
     "import time, sys; t = time.perf_counter(); import numpy as np; "
     "from posforce.derivation import numeric_model; "
     "m = numeric_model(); m.ML(m.initial_state()); t_model = time.perf_counter() - t; "
+    "from dataclasses import replace; "
     "from posforce.simulation.scenario import paper_scenario; "
-    "from posforce.simulation.diagram import build_diagram; "
-    "from posforce.simulation.engine import compiled_engine; t1 = time.perf_counter(); "
-    "engines = [compiled_engine(build_diagram(paper_scenario(), c)) "
-    "for c in ('nonadaptive', 'adaptive')]; "
-    "[(e.rhs(0.0, e.diagram.x0), e.trace(np.zeros(1), e.diagram.x0[None, :])) "
-    "for e in engines]; t_engine = time.perf_counter() - t1; "
+    "from posforce.simulation.runner import simulate; t1 = time.perf_counter(); "
+    "s = replace(paper_scenario(), horizon=0.01, segments=1); "
+    "[simulate(s, c, progress=False) for c in ('nonadaptive', 'adaptive')]; "
+    "t_engine = time.perf_counter() - t1; "
     "print(f'{t_model:.4f} {t_engine:.4f} {int(\"sympy\" in sys.modules)}')"
 )
 

@@ -120,7 +120,7 @@ def cmd_simulate(args) -> int:
     created = not out.exists()
     _make_out(out)
 
-    from .recording.writer import free_suffix, with_suffix
+    from .recording.paths import free_suffix, with_suffix
     from .report.figures import figure_paths
     from .report.summary import format_summary
 

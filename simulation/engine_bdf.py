@@ -348,16 +348,17 @@ def bdf_advance(state, y, f, K, M, t_bound, t_stop, max_steps, rtol, atol, max_s
 
     The arguments are :func:`~posforce.simulation.engine_rk45.rk45_advance`'s, with
     the matrix work array ``M``: ``y`` the state at t (updated in place); ``f`` the
-    derivative f(t0, y0), read only at the start (h_abs = 0) and not updated (BDF
-    carries its derivatives in the differences D); ``P`` and ``W`` are passed through
+    derivative f(t0, y0), evaluated into it at the start (h_abs = 0) and not updated
+    after (BDF carries its derivatives in the differences D); ``P`` and ``W`` are passed through
     to ``rhs_into``; grid points reached go into ``out_y``, each accepted step's
     midpoint (dense output at (t_old + t) / 2) and end point into ``peak_t``,
     ``peak_y`` (until they are full: the runner empties them).
 
     ``state`` (float64, BDF_STATE_SIZE = 12, updated in place):
 
-    - 0: t; 1: h_abs (0 at the start: the initial step is chosen as scipy does,
-      with one evaluation, and the first Jacobian is evaluated at (t0, y0));
+    - 0: t; 1: h_abs (0 at the start: f(t0, y0) is evaluated, the initial step is
+      chosen as scipy does, with one more evaluation, and the first Jacobian is
+      evaluated at (t0, y0));
     - 2: nfev, every right-hand-side evaluation, the Jacobians' included (n + 1
       and the retried columns each).  scipy's ``BDF.nfev`` does not count
       ``num_jac``'s calls (it calls ``fun_single``/``fun_vectorized``, which do
@@ -412,7 +413,9 @@ def bdf_advance(state, y, f, K, M, t_bound, t_stop, max_steps, rtol, atol, max_s
     status = RUNNING
     steps = 0
     if h_abs <= 0.0:
-        # BDF.__init__: the initial step (order 1), D, the first Jacobian at (t0, y0)
+        # BDF.__init__: f(t0, y0), the initial step (order 1), D, the first Jacobian
+        rhs_into(t, y, P, W, f)
+        nfev += 1
         h0 = initial_trial_step(t, y, f, t_bound, rtol, atol)
         for i in range(n):
             K[16, i] = y[i] + h0 * f[i]

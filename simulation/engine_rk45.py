@@ -93,10 +93,11 @@ def rk45_advance(state, y, f, K, t_bound, t_stop, max_steps, rtol, atol, max_sta
     """Integrate from ``state[0]`` until ``t_stop`` (or ``max_steps`` accepted steps).
 
     ``state`` = [t, h_abs, nfev, next grid index, number of peak samples, status]
-    (float64, updated in place; h_abs = 0 at the start: the initial step is chosen as
-    scipy does, with one evaluation); ``y``, ``f`` the state and its derivative at t
-    (updated in place).  ``P`` (the engine's theta) and ``W`` (its float64 work array)
-    are passed through to ``rhs_into(t, x, P, W, out)``.  Grid points reached are
+    (float64, updated in place; h_abs = 0 at the start: f(t0, y0) is evaluated into
+    ``f`` and the initial step chosen as scipy does, with one more evaluation); ``y``,
+    ``f`` the state and its derivative at t (updated in place).  ``P`` (the engine's
+    theta) and ``W`` (its float64 work array) are passed through to
+    ``rhs_into(t, x, P, W, out)``.  Grid points reached are
     written into ``out_y``; each accepted step's end point and midpoint into
     ``peak_t``, ``peak_y`` (until they are full: the runner empties them).
 
@@ -128,6 +129,8 @@ def rk45_advance(state, y, f, K, t_bound, t_stop, max_steps, rtol, atol, max_sta
     steps = 0
     status = RUNNING
     if h_abs <= 0.0:
+        rhs_into(t, y, P, W, f)  # f(t0, y0)
+        nfev += 1
         h0 = initial_trial_step(t, y, f, t_bound, rtol, atol)
         for i in range(n):
             ys[i] = y[i] + h0 * f[i]

@@ -70,15 +70,24 @@ COMPILED = ("RK45", "BDF")
 #: more and smaller steps: 21582 evaluations in 0.063 s of integration, RK45 29996 in
 #: 0.074 s, but with twice the steps' samples to trace the whole run takes longer
 #: (0.157 s against RK45's 0.142 s) and lands farther from LSODA's final state
-#: (2.5e-3 against 8.1e-4): RK45 there.  On the python engine "auto" is LSODA.
+#: (2.5e-3 against 8.1e-4): RK45 there.  With the force sensor's lag (``force_loop =
+#: "sensor"``, tau = 1 ms) both cases are stiff (AUTO_SENSOR): the compiled RK45 stalls
+#: (2 million evaluations in 5 s of the adaptive case), the compiled BDF integrates 20 s
+#: in 0.08 s (adaptive, 26876 evaluations; scipy's LSODA 0.56 s).  On the python engine
+#: "auto" is LSODA.
 AUTO_METHODS = {"nonadaptive": "BDF", "adaptive": "RK45"}
+AUTO_SENSOR = "BDF"
 
 
-def resolve_method(method: str, case: str, compiled: bool) -> str:
-    """The solver a run uses: ``method``, or for "auto" the case's (:data:`AUTO_METHODS`)."""
+def resolve_method(method: str, case: str, compiled: bool, force_loop: str = "exact") -> str:
+    """The solver a run uses: ``method``, or for "auto" the case's (:data:`AUTO_METHODS`,
+    :data:`AUTO_SENSOR` with the sensor loop) on the compiled engine, LSODA on the
+    python engine."""
     if method != "auto":
         return method
-    return AUTO_METHODS.get(case, "LSODA") if compiled else "LSODA"
+    if not compiled:
+        return "LSODA"
+    return AUTO_SENSOR if force_loop == "sensor" else AUTO_METHODS.get(case, "LSODA")
 
 
 @dataclass
@@ -205,18 +214,20 @@ class _Stepper:
         self.done = False
         n = x0.size
         if self.compiled_method is not None:
-            m = engine.module
             self.y = np.ascontiguousarray(x0, dtype=np.float64).copy()
-            self.f = m.rhs(0.0, self.y, engine.theta, engine.work)
+            # f(t0, y0): the compiled integrator evaluates it (h_abs = 0 below), so that
+            # a run loads no allocating entry point (``rhs``) from numba's cache
+            self.f = np.zeros(n)
             if self.compiled_method == "RK45":
-                # h_abs = 0: rk45_advance chooses the initial step (one evaluation)
-                self.state = np.array([0.0, 0.0, 1.0, 1.0, 0.0, 0.0])
+                # h_abs = 0: rk45_advance evaluates f and chooses the initial step
+                self.state = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0])
                 self.K = np.zeros((engine_rk45.K_ROWS, n))
             else:
-                # t, h_abs = 0 (bdf_advance chooses the initial step and evaluates the
-                # first Jacobian), nfev, next grid index, peaks, status, order 1, ...
+                # t, h_abs = 0 (bdf_advance evaluates f, chooses the initial step and
+                # evaluates the first Jacobian), nfev, next grid index, peaks, status,
+                # order 1, ...
                 self.state = np.zeros(engine_bdf.BDF_STATE_SIZE)
-                self.state[2:7] = (1.0, 1.0, 0.0, 0.0, 1.0)
+                self.state[2:7] = (0.0, 1.0, 0.0, 0.0, 1.0)
                 self.K = np.zeros((engine_bdf.BDF_K_ROWS, n))
                 self.M = np.zeros((engine_bdf.BDF_M_ROWS, n, n))
             self.out_y = np.zeros((grid.size, n))
@@ -353,7 +364,8 @@ def simulate(
     wall0 = time.perf_counter()
     eng = _engine_for(diagram, compiled, engine or getattr(scenario, "engine", "compiled"))
     tracer = eng.trace if eng is not None else Tracer(diagram, compiled)
-    method = resolve_method(scenario.method, case, eng is not None)
+    method = resolve_method(scenario.method, case, eng is not None,
+                            force_loop or scenario.force_loop)
     owner = eng if eng is not None else compiled
     horizon = float(scenario.horizon)
     grid = np.arange(0.0, horizon + 0.5 * scenario.output_dt, scenario.output_dt)
@@ -405,7 +417,8 @@ def simulate(
         try:
             t0 = time.perf_counter()
             if eng is not None:  # compile, or load from numba's cache, before the clock runs
-                eng.rhs(0.0, diagram.x0)
+                if method not in COMPILED:  # scipy's solver calls the engine's rhs
+                    eng.rhs(0.0, diagram.x0)
                 eng.trace(np.zeros(1), diagram.x0[None, :])
                 eng.nfev = 0
             compile_s = time.perf_counter() - t0
@@ -525,5 +538,6 @@ def desired_path(scenario: Scenario, n: int = 1000) -> np.ndarray:
     return z[:, :2]
 
 
-__all__ = ["AUTO_METHODS", "RunResult", "SOLVERS", "Tracer", "build_diagram", "desired_path",
+__all__ = ["AUTO_METHODS", "AUTO_SENSOR", "RunResult", "SOLVERS", "Tracer", "build_diagram",
+           "desired_path",
            "resolve_method", "simulate"]

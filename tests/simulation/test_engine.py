@@ -249,9 +249,10 @@ def test_a_second_process_loads_the_compiled_engine_from_the_cache():
     run()  # compiles what is not cached yet
     second = run()
     assert second["misses"] == 0, second
-    # the engine's entry points (rhs, trace, the integrator rk45_advance) load from the
-    # cache; the kernels and laws they call are linked into them and are not compiled again
-    assert second["hits"] >= 3, second
+    # the engine's entry points a compiled run calls (trace, the integrator's advance)
+    # load from the cache; the kernels and laws they call are linked into them and are
+    # not compiled again
+    assert second["hits"] >= 2, second
 
 
 def test_peaks_do_not_grow_when_the_output_grid_is_ten_times_finer():
@@ -409,3 +410,14 @@ def test_method_auto_picks_the_faster_compiled_integrator_of_each_case(scenario)
     np.testing.assert_array_equal(rk.signals["q"], adaptive.signals["q"])
     bdf = simulate(replace(s, method="BDF"), "nonadaptive", progress=False)
     np.testing.assert_array_equal(bdf.signals["q"], nonadaptive.signals["q"])
+
+
+def test_method_auto_with_the_force_sensor_lag_is_the_compiled_bdf_in_both_cases(scenario):
+    """tau = 1 ms makes the loop stiff: the compiled RK45 would stall, BDF does not."""
+    s = replace(scenario, horizon=0.05, segments=1, method="auto", force_loop="sensor")
+    assert runner.AUTO_SENSOR == "BDF"
+    for case in ("nonadaptive", "adaptive"):
+        run = simulate(s, case, progress=False)
+        assert run.status == "completed" and run.summary["solver"] == "BDF (compiled) [auto]"
+        assert run.method == "BDF"
+    assert simulate(s, "adaptive", progress=False, engine="python").method == "LSODA"

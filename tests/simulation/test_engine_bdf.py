@@ -75,9 +75,9 @@ def _ours(loop, advance, horizon=HORIZON):
     th, w = theta.copy(), work.copy()
     n = d.x0.size
     y = d.x0.copy()
-    f = eng.module.rhs(0.0, y, th, w)
+    f = np.zeros(n)  # bdf_advance evaluates f(t0, y0) itself (h_abs = 0)
     state = np.zeros(engine_bdf.BDF_STATE_SIZE)
-    state[2:7] = (1.0, 1.0, 0.0, 0.0, 1.0)
+    state[2:7] = (0.0, 1.0, 0.0, 0.0, 1.0)
     K = np.zeros((engine_bdf.BDF_K_ROWS, n))
     M = np.zeros((engine_bdf.BDF_M_ROWS, n, n))
     grid = np.linspace(0.0, horizon, 31)
@@ -211,9 +211,9 @@ def test_a_step_that_collapses_is_step_too_small_and_reaches_the_runner(monkeypa
 
     monkeypatch.setattr(engine_bdf, "rhs_into", rhs_into)
     state = np.zeros(engine_bdf.BDF_STATE_SIZE)
-    state[2:7] = (1.0, 1.0, 0.0, 0.0, 1.0)
+    state[2:7] = (0.0, 1.0, 0.0, 0.0, 1.0)
     y = np.ones(2)
-    f = np.array([-1.0, -100.0])
+    f = np.zeros(2)  # evaluated by bdf_advance (h_abs = 0)
     status = engine_bdf.bdf_advance(
         state, y, f, np.zeros((engine_bdf.BDF_K_ROWS, 2)), np.zeros((engine_bdf.BDF_M_ROWS, 2, 2)),
         1.0, 1.0, 10**6, 1e-6, 1e-8, 1e5, 1e6, None, None, np.zeros(0), np.zeros((0, 2)),
