@@ -206,6 +206,11 @@ def _bench(sc, case: str, repeat: int, with_b: bool) -> None:
         ok = "met" if f_int / a_int <= ratio_target else "NOT met"
         line += f"; ratio to (a) <= {ratio_target:g}: {f_int / a_int:.3f}, {ok}"
     print(line)
+    if ratio_target is not None:
+        # (a) calls the compiled kernels (issue 8, item 1); (c) keeps the numerics in
+        # Python, as the python engine of the issue's 3.3 s did
+        print(f"  (for comparison: ratio of (f) to (c), the right-hand side with Python "
+              f"numerics: {f_int / best['c'][2]:.3f})")
 
 
 def main() -> int:
