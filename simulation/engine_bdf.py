@@ -207,13 +207,19 @@ def bdf_column_max(fn, f):
     return mi, md
 
 
-def bdf_num_jac(t, y, f, threshold, K, J, P, W):
-    """scipy's ``num_jac`` (dense ``_dense_num_jac``) at (t, y), f = rhs(t, y): the
-    forward-difference Jacobian into J, the step factors K[15] updated (scipy's
-    returned ``factor``).  Evaluates the columns in scipy's order (all n, then those
-    whose difference was too small again, with 10 times the factor).  Rows 16..21 of
-    K are its temporaries; returns the number of right-hand-side evaluations."""
+def bdf_jacobian(t, y, threshold, K, J, P, W):
+    """scipy's ``jac_wrapped`` with ``num_jac`` (dense ``_dense_num_jac``): f = rhs(t, y)
+    into K[13], then the forward-difference Jacobian at (t, y) into J, the step factors
+    K[15] updated (scipy's returned ``factor``).  Evaluates in scipy's order: f, all n
+    columns, then those whose difference was too small again, with 10 times the
+    factor.  Rows 16..21 of K are its temporaries; returns the number of right-hand-side
+    evaluations (n + 1 and the retried columns).
+
+    All evaluations are one loop with one call of ``rhs_into`` (k = -1: f; 0..n-1: the
+    columns; n..2n-1: the retries): numba compiles a right-hand side into its caller
+    once per call site, so each site costs seconds of cold compilation (see INLINE)."""
     n = y.shape[0]
+    f = K[13]
     factor = K[15]
     yp = K[16]
     fn = K[17]
@@ -221,49 +227,55 @@ def bdf_num_jac(t, y, f, threshold, K, J, P, W):
     ysc = K[19]
     mdiff = K[20]
     sc = K[21]
-    for i in range(n):
-        sign = 1.0 if f[i] >= 0.0 else -1.0
-        a = abs(y[i])
-        big = threshold if threshold > a else a  # np.maximum: a NaN |y| stays NaN
-        ysc[i] = sign * big
-        h = (y[i] + factor[i] * ysc[i]) - y[i]
-        while h == 0.0:
-            factor[i] *= 10
-            h = (y[i] + factor[i] * ysc[i]) - y[i]
-        hh[i] = h
-    for i in range(n):
-        yp[i] = y[i]
-    for j in range(n):
-        yp[j] = y[j] + hh[j]
-        rhs_into(t, yp, P, W, fn)
-        yp[j] = y[j]
-        for i in range(n):
-            J[i, j] = fn[i] - f[i]
-        mi, md = bdf_column_max(fn, f)
-        mdiff[j] = md
-        a = abs(f[mi])
-        b = abs(fn[mi])
-        sc[j] = a if a > b or a != a else b
-    nev = n
-    for j in range(n):
-        if mdiff[j] < NUM_JAC_DIFF_REJECT * sc[j]:
+    nev = 0
+    new_factor = 0.0
+    h_new = 0.0
+    for k in range(-1, 2 * n):
+        j = k - n if k >= n else k
+        if k >= n:
+            if not mdiff[j] < NUM_JAC_DIFF_REJECT * sc[j]:
+                continue
             new_factor = NUM_JAC_FACTOR_INCREASE * factor[j]
             h_new = (y[j] + new_factor * ysc[j]) - y[j]
             yp[j] = y[j] + h_new
-            rhs_into(t, yp, P, W, fn)
-            yp[j] = y[j]
-            nev += 1
-            mi, md = bdf_column_max(fn, f)
-            a = abs(f[mi])
-            b = abs(fn[mi])
-            sc_new = a if a > b or a != a else b
-            if mdiff[j] * sc_new < md * sc[j]:
-                factor[j] = new_factor
-                hh[j] = h_new
-                for i in range(n):
-                    J[i, j] = fn[i] - f[i]
-                sc[j] = sc_new
-                mdiff[j] = md
+        elif k >= 0:
+            yp[j] = y[j] + hh[j]
+        x = y if k < 0 else yp
+        out = f if k < 0 else fn
+        rhs_into(t, x, P, W, out)
+        nev += 1
+        if k < 0:
+            # the steps, from f's signs
+            for i in range(n):
+                sign = 1.0 if f[i] >= 0.0 else -1.0
+                a = abs(y[i])
+                big = threshold if threshold > a else a  # np.maximum: a NaN |y| stays NaN
+                ysc[i] = sign * big
+                h = (y[i] + factor[i] * ysc[i]) - y[i]
+                while h == 0.0:
+                    factor[i] *= 10
+                    h = (y[i] + factor[i] * ysc[i]) - y[i]
+                hh[i] = h
+            for i in range(n):
+                yp[i] = y[i]
+            continue
+        yp[j] = y[j]
+        mi, md = bdf_column_max(fn, f)
+        a = abs(f[mi])
+        b = abs(fn[mi])
+        sc_new = a if a > b or a != a else b
+        if k < n:
+            for i in range(n):
+                J[i, j] = fn[i] - f[i]
+            mdiff[j] = md
+            sc[j] = sc_new
+        elif mdiff[j] * sc_new < md * sc[j]:
+            factor[j] = new_factor
+            hh[j] = h_new
+            for i in range(n):
+                J[i, j] = fn[i] - f[i]
+            sc[j] = sc_new
+            mdiff[j] = md
     for j in range(n):
         for i in range(n):
             J[i, j] /= hh[j]
@@ -275,13 +287,6 @@ def bdf_num_jac(t, y, f, threshold, K, J, P, W):
         if factor[j] < NUM_JAC_MIN_FACTOR:
             factor[j] = NUM_JAC_MIN_FACTOR
     return nev
-
-
-def bdf_jacobian(t, y, threshold, K, J, P, W):
-    """scipy's ``jac_wrapped``: f = rhs(t, y) into K[13], then :func:`bdf_num_jac`;
-    returns the evaluations (n + 1 and the retried columns)."""
-    rhs_into(t, y, P, W, K[13])
-    return 1 + bdf_num_jac(t, y, K[13], threshold, K, J, P, W)
 
 
 def bdf_newton(t_new, c, tol, K, LU, P, W):
@@ -413,21 +418,25 @@ def bdf_advance(state, y, f, K, M, t_bound, t_stop, max_steps, rtol, atol, max_s
     status = RUNNING
     steps = 0
     if h_abs <= 0.0:
-        # BDF.__init__: f(t0, y0), the initial step (order 1), D, the first Jacobian
-        rhs_into(t, y, P, W, f)
-        nfev += 1
-        h0 = initial_trial_step(t, y, f, t_bound, rtol, atol)
-        for i in range(n):
-            K[16, i] = y[i] + h0 * f[i]
-        rhs_into(t + h0, K[16], P, W, K[17])
-        nfev += 1
+        # BDF.__init__: f(t0, y0), the initial step (order 1), D, the first Jacobian;
+        # f and the trial step's evaluation through one call site (see INLINE)
+        h0 = 0.0
+        for k in range(2):
+            if k == 1:
+                h0 = initial_trial_step(t, y, f, t_bound, rtol, atol)
+                for i in range(n):
+                    K[16, i] = y[i] + h0 * f[i]
+            x = y if k == 0 else K[16]
+            out = f if k == 0 else K[17]
+            rhs_into(t + h0, x, P, W, out)
+            nfev += 1
         h_abs = initial_step(t, y, f, K[17], h0, t_bound, rtol, atol, 1)
         for i in range(n):
             K[0, i] = y[i]
             K[1, i] = f[i] * h_abs * 1.0
             K[15, i] = EPS ** 0.5
-        nfev += bdf_jacobian(t, y, atol, K, J, P, W)
-        njev += 1
+        # the first Jacobian, at (t0, y0), is evaluated by the first step's Newton loop
+        # before anything else (njev = 0: pending), through the one call site below
         order = 1
         n_equal = 0
         lu_ok = False
@@ -471,7 +480,19 @@ def bdf_advance(state, y, f, K, M, t_bound, t_stop, max_steps, rtol, atol, max_s
                 psi[i] = acc / BDF_ALPHA[order]
             converged = False
             c = h / BDF_ALPHA[order]
+            jac_now = False
             while not converged:
+                if njev == 0 or jac_now:
+                    # the first Jacobian at (t0, y0) (scipy's __init__), or a new one at
+                    # the predictor after Newton failed with an old one
+                    tj = t if njev == 0 else t_new
+                    yj = y if njev == 0 else yp
+                    nfev += bdf_jacobian(tj, yj, atol, K, J, P, W)
+                    if jac_now:
+                        current_jac = True
+                    njev += 1
+                    lu_ok = False
+                    jac_now = False
                 if not lu_ok:
                     for i in range(n):
                         for j in range(n):
@@ -484,10 +505,7 @@ def bdf_advance(state, y, f, K, M, t_bound, t_stop, max_steps, rtol, atol, max_s
                 if not converged:
                     if current_jac:
                         break
-                    nfev += bdf_jacobian(t_new, yp, atol, K, J, P, W)
-                    njev += 1
-                    lu_ok = False
-                    current_jac = True
+                    jac_now = True
             if not converged:
                 h_abs *= 0.5
                 bdf_change_D(K, order, 0.5)
@@ -620,5 +638,14 @@ def bdf_advance(state, y, f, K, M, t_bound, t_stop, max_steps, rtol, atol, max_s
 
 
 #: the templates the engine module compiles, in order (after engine_rk45's)
+#: the templates that call ``rhs_into``, compiled ``inline='always'`` into their callers.
+#: numba compiles every function that calls the diagram's right-hand side into a library
+#: of its own with the whole right-hand side linked in and optimized again, and LLVM
+#: inlines it at every call site: inlined at numba's level, only ``bdf_advance`` holds
+#: it, with three call sites (the start, the Jacobian, Newton) instead of six in four
+#: functions (the BDF entry point's cold compile for the paper's diagram: 27 s -> 17 s;
+#: the compiled RK45's 8 s)
+INLINE = ("bdf_jacobian", "bdf_newton")
+
 TEMPLATES = (bdf_rms, bdf_r_entry, bdf_change_D, bdf_lu, bdf_lu_solve, bdf_column_max,
-             bdf_num_jac, bdf_jacobian, bdf_newton, bdf_order_factor, bdf_advance)
+             bdf_jacobian, bdf_newton, bdf_order_factor, bdf_advance)

@@ -221,7 +221,7 @@ PROBE = textwrap.dedent("""
     from posforce.simulation.engine import compiled_engine
     from posforce.simulation.diagram import build_diagram
     import numba
-    s = replace(paper_scenario(), horizon=0.05, segments=1, method="RK45")
+    s = replace(paper_scenario(), horizon=0.05, segments=1)  # method auto, as a user's run
     for case in ("nonadaptive", "adaptive"):
         simulate(s, case, progress=False)
     eng = compiled_engine(build_diagram(s, "adaptive"))
@@ -416,8 +416,11 @@ def test_method_auto_with_the_force_sensor_lag_is_the_compiled_bdf_in_both_cases
     """tau = 1 ms makes the loop stiff: the compiled RK45 would stall, BDF does not."""
     s = replace(scenario, horizon=0.05, segments=1, method="auto", force_loop="sensor")
     assert runner.AUTO_SENSOR == "BDF"
-    for case in ("nonadaptive", "adaptive"):
-        run = simulate(s, case, progress=False)
-        assert run.status == "completed" and run.summary["solver"] == "BDF (compiled) [auto]"
-        assert run.method == "BDF"
-    assert simulate(s, "adaptive", progress=False, engine="python").method == "LSODA"
+    run = simulate(s, "nonadaptive", progress=False)
+    assert run.status == "completed" and run.summary["solver"] == "BDF (compiled) [auto]"
+    assert run.method == "BDF"
+    # the adaptive case resolves alike (its sensor engine compiles BDF for ~20 s: the
+    # resolution is what is checked, a run of BDF is test_engine_bdf's)
+    assert runner.resolve_method("auto", "adaptive", True, "sensor") == "BDF"
+    assert runner.resolve_method("auto", "adaptive", True, "exact") == "RK45"
+    assert runner.resolve_method("auto", "adaptive", False, "sensor") == "LSODA"

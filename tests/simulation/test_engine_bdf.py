@@ -157,14 +157,14 @@ def test_a_wrong_jacobian_is_caught_step_for_step(loop, as_python, monkeypatch):
     numbers of iterations."""
     s = loop[0]
     theirs = _scipy(loop, 0.3)
-    real = engine_bdf.bdf_num_jac
+    real = engine_bdf.bdf_jacobian
 
-    def off(t, y, f, threshold, K, J, P, W):
-        nev = real(t, y, f, threshold, K, J, P, W)
+    def off(t, y, threshold, K, J, P, W):
+        nev = real(t, y, threshold, K, J, P, W)
         J *= 1.2
         return nev
 
-    monkeypatch.setattr(engine_bdf, "bdf_num_jac", off)
+    monkeypatch.setattr(engine_bdf, "bdf_jacobian", off)
     assert _mismatches(_ours(loop, as_python, 0.3), theirs, s.rtol, s.atol) != []
 
 
