@@ -50,6 +50,7 @@ from .engine_rk45 import (
     DONE,
     RUNNING,
     STEP_TOO_SMALL,
+    diverged,
     initial_step,
     initial_trial_step,
 )
@@ -347,6 +348,21 @@ def bdf_order_factor(norm, exponent):
     return norm ** exponent
 
 
+def bdf_dense(K, order, t, h_abs, s, out):
+    """scipy's ``BdfDenseOutput(t_old, t, h_abs, order, D[:order + 1])`` at s, into out:
+    y(s) = D[0] + sum_j D[j] prod_{m < j} (s - (t - m h_abs)) / ((m + 1) h_abs)."""
+    n = out.shape[0]
+    for i in range(n):
+        out[i] = 0.0
+    p = 1.0
+    for j in range(1, order + 1):
+        p *= (s - (t - h_abs * (j - 1))) / (h_abs * j)
+        for i in range(n):
+            out[i] += K[j, i] * p
+    for i in range(n):
+        out[i] += K[0, i]
+
+
 def bdf_advance(state, y, f, K, M, t_bound, t_stop, max_steps, rtol, atol, max_state,
                 budget, P, W, grid, out_y, peak_t, peak_y):
     """Integrate from ``state[0]`` until ``t_stop`` (or ``max_steps`` accepted steps).
@@ -576,45 +592,20 @@ def bdf_advance(state, y, f, K, M, t_bound, t_stop, max_steps, rtol, atol, max_s
             bdf_change_D(K, order, factor)
             n_equal = 0
             lu_ok = False
-        # BdfDenseOutput(t_old, t, h_abs, order, D[:order + 1]): y(s) = D[0] +
-        # sum_j D[j] prod_{m < j} (s - (t - m h_abs)) / ((m + 1) h_abs)
         while gi < grid.shape[0] and grid[gi] <= t:
-            s = grid[gi]
-            for i in range(n):
-                out_y[gi, i] = 0.0
-            p = 1.0
-            for j in range(1, order + 1):
-                p *= (s - (t - h_abs * (j - 1))) / (h_abs * j)
-                for i in range(n):
-                    out_y[gi, i] += K[j, i] * p
-            for i in range(n):
-                out_y[gi, i] += K[0, i]
+            bdf_dense(K, order, t, h_abs, grid[gi], out_y[gi])
             gi += 1
         if npk + 2 <= peak_t.shape[0]:
             s = 0.5 * (t_old + t)
             peak_t[npk] = s
             peak_t[npk + 1] = t
+            bdf_dense(K, order, t, h_abs, s, peak_y[npk])
             for i in range(n):
-                peak_y[npk, i] = 0.0
                 peak_y[npk + 1, i] = y[i]
-            p = 1.0
-            for j in range(1, order + 1):
-                p *= (s - (t - h_abs * (j - 1))) / (h_abs * j)
-                for i in range(n):
-                    peak_y[npk, i] += K[j, i] * p
-            for i in range(n):
-                peak_y[npk, i] += K[0, i]
             npk += 2
         steps += 1
         n_steps += 1
-        big = 0.0
-        finite = True
-        for i in range(n):
-            if not np.isfinite(y[i]):
-                finite = False
-            elif abs(y[i]) > big:
-                big = abs(y[i])
-        if not finite or big > max_state:
+        if diverged(y, max_state):
             status = DIVERGED
             break
         if t >= t_bound:
@@ -648,4 +639,4 @@ def bdf_advance(state, y, f, K, M, t_bound, t_stop, max_steps, rtol, atol, max_s
 INLINE = ("bdf_jacobian", "bdf_newton")
 
 TEMPLATES = (bdf_rms, bdf_r_entry, bdf_change_D, bdf_lu, bdf_lu_solve, bdf_column_max,
-             bdf_jacobian, bdf_newton, bdf_order_factor, bdf_advance)
+             bdf_jacobian, bdf_newton, bdf_order_factor, bdf_dense, bdf_advance)

@@ -88,6 +88,15 @@ def initial_step(t0, y0, f0, f1, h0, t_bound, rtol, atol, order):
     return min(100.0 * h0, h1, interval)
 
 
+def diverged(y, max_state):
+    """Whether a state is not finite or exceeds max_state in a component (both integrators
+    stop with DIVERGED then)."""
+    for i in range(y.shape[0]):
+        if not np.isfinite(y[i]) or abs(y[i]) > max_state:
+            return True
+    return False
+
+
 def rk45_advance(state, y, f, K, t_bound, t_stop, max_steps, rtol, atol, max_state,
                  budget, P, W, grid, out_y, peak_t, peak_y):
     """Integrate from ``state[0]`` until ``t_stop`` (or ``max_steps`` accepted steps).
@@ -229,14 +238,7 @@ def rk45_advance(state, y, f, K, t_bound, t_stop, max_steps, rtol, atol, max_sta
             y[i] = yn[i]
             f[i] = K[6, i]
         steps += 1
-        big = 0.0
-        finite = True
-        for i in range(n):
-            if not np.isfinite(y[i]):
-                finite = False
-            elif abs(y[i]) > big:
-                big = abs(y[i])
-        if not finite or big > max_state:
+        if diverged(y, max_state):
             status = DIVERGED
             break
         if t >= t_bound:
@@ -254,4 +256,4 @@ def rk45_advance(state, y, f, K, t_bound, t_stop, max_steps, rtol, atol, max_sta
 
 
 #: the templates the engine module compiles, in order
-TEMPLATES = (initial_trial_step, initial_step, rk45_advance)
+TEMPLATES = (initial_trial_step, initial_step, diverged, rk45_advance)
