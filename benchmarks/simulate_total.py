@@ -6,8 +6,10 @@ keeps the best of each (the machine's noise only adds time).  Prints the wall ti
 what the recording adds (the difference, and the recorder's own time inside the
 runs), the runs' own parts from the summary (`--json`: loading the compiled engine
 from numba's cache, integration, tracing, recording), what importing the modules
-costs (a process that only imports what the command imports), and issue 8's targets:
-total <= 2.5 s; recording below 10 % of the total.
+costs (a process that only imports what the command imports), the CPU time of the
+command with and without a recording (its recording process included: the command
+records through a process of its own, posforce.recording.sink, which imports Rerun
+beside it), and issue 8's targets: total <= 2.5 s; recording below 10 % of the total.
 
     python benchmarks/simulate_total.py [--repeat 5]
 """
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import subprocess
 import sys
 import tempfile
@@ -23,14 +26,22 @@ import time
 
 COMMAND = [sys.executable, "-m", "posforce.cli", "simulate", "--case", "both",
            "--no-figures", "--force", "--json"]
-IMPORTS = ("import posforce.cli, posforce.simulation.runner, posforce.recording.writer, "
+IMPORTS = ("import posforce.cli, posforce.simulation.runner, posforce.recording.sink, "
            "posforce.recording.schema, posforce.report.summary")
 
 
-def timed(argv: list[str], cwd: str) -> tuple[float, str]:
-    t0 = time.perf_counter()
+def _cpu() -> float:
+    """CPU seconds (user + system) of this process's finished, waited-for descendants
+    (the command's recording process included: the command waits for it)."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def timed(argv: list[str], cwd: str) -> tuple[float, str, float]:
+    """Wall time, stdout and CPU time of one command."""
+    c0, t0 = _cpu(), time.perf_counter()
     out = subprocess.run(argv, cwd=cwd, check=True, capture_output=True, text=True).stdout
-    return time.perf_counter() - t0, out
+    return time.perf_counter() - t0, out, _cpu() - c0
 
 
 def main() -> int:
@@ -42,13 +53,15 @@ def main() -> int:
         without = COMMAND + ["--out", out, "--no-record"]
         timed(with_rec, out)  # fills the caches if they are cold
         best: dict[str, tuple[float, str]] = {}
+        cpu: dict[str, float] = {}
         for _ in range(args.repeat):
             for key, argv in (("record", with_rec), ("no-record", without),
                               ("imports", [sys.executable, "-c", IMPORTS]),
                               ("python", [sys.executable, "-c", "pass"])):
-                wall, text = timed(argv, out)
+                wall, text, used = timed(argv, out)
                 if key not in best or wall < best[key][0]:
                     best[key] = (wall, text)
+                cpu[key] = min(cpu.get(key, used), used)
     total, text = best["record"]
     runs = json.loads(text)
     bare = best["no-record"][0]
@@ -69,9 +82,14 @@ def main() -> int:
     added = total - bare
     print(f"  the remainder: {total - in_runs:.3f} s of imports, scenario and diagram checks, "
           "opening the recordings, the summary, process start and exit")
-    print(f"  recording: adds {added:.3f} s ({100 * added / total:.1f} % of the total; Rerun's "
-          f"import and set-up included), of which {recorder:.3f} s "
-          f"({100 * recorder / total:.1f} %) in the recorder during the runs")
+    print(f"  recording: adds {added:.3f} s ({100 * added / total:.1f} % of the total; the "
+          f"recording process's start and its last writes included), of which {recorder:.3f} s "
+          f"({100 * recorder / total:.1f} %) handing the segments over during the runs")
+    extra_cpu = cpu["record"] - cpu["no-record"]
+    print(f"  CPU time (user + system, the recording process included): {cpu['record']:.3f} s "
+          f"with a recording, {cpu['no-record']:.3f} s without: the recording costs "
+          f"{extra_cpu:.3f} s of CPU, most of it in the recording process (Rerun's and "
+          "pandas' imports), beside the command on the second core")
     ok_total = "met" if total <= 2.5 else "NOT met"
     ok_rec = "met" if added < 0.1 * total else "NOT met"
     print(f"target (issue 8): total <= 2.5 s: {total:.3f} s, {ok_total}; recording < 10 % of "

@@ -108,6 +108,26 @@ def _preflight(scenario, cases, label: str) -> None:
 
 
 def cmd_simulate(args) -> int:
+    # the recordings are written by a process of their own, started first: it imports
+    # Rerun while this one imports the rest (posforce.recording.sink)
+    sink = None
+    if not args.no_record:
+        from .recording.sink import RecordingProcess
+
+        sink = RecordingProcess(
+            notify=lambda message: print(f"posforce simulate: {message}", file=sys.stderr))
+    try:
+        code = _simulate(args, sink)
+    finally:
+        failed = sink.end() if sink is not None else None
+    if failed and code == 0:
+        if not sink.notified:
+            print(f"posforce simulate: {failed}", file=sys.stderr)
+        code = EXIT_FAILED
+    return code
+
+
+def _simulate(args, sink) -> int:
     scenario = _load_scenario(args.scenario)
     if args.loop:
         scenario.force_loop = args.loop
@@ -142,7 +162,7 @@ def cmd_simulate(args) -> int:
     try:
         for case in cases:
             run, recorder = _simulate_case(args, scenario, case, out / f"{case}{tag}.rrd",
-                                           recorders)
+                                           sink, recorders)
             if recorder is not None and recorder.kept:
                 run.summary["recording"] = str(recorder.path)
             runs[case] = run
@@ -169,6 +189,8 @@ def cmd_simulate(args) -> int:
         if not _interrupt(exc):
             raise
         _ignore_sigint()
+        if sink is not None:
+            sink.end()  # what the recordings were handed is on disk before the line
         kept = [str(r.path) for r in recorders if r.kept]
         saved = f"; kept {', '.join(kept)}" if kept else ""
         print(f"posforce simulate: interrupted{saved}", file=sys.stderr)
@@ -186,8 +208,9 @@ def cmd_simulate(args) -> int:
     return code
 
 
-def _simulate_case(args, scenario, case: str, path: Path, recorders: list):
-    """One case, recorded to ``path`` unless --no-record; returns (run, recorder or None).
+def _simulate_case(args, scenario, case: str, path: Path, sink, recorders: list):
+    """One case, recorded to ``path`` by the recording process ``sink`` unless it is None
+    (--no-record); returns (run, recorder or None).
 
     The recorder is appended to ``recorders`` as soon as it exists and closed whatever
     happens (a recording closed before its first sample leaves no file).
@@ -196,12 +219,11 @@ def _simulate_case(args, scenario, case: str, path: Path, recorders: list):
 
     recorder = None
     try:
-        if not args.no_record:
+        if sink is not None:
             from .recording.schema import static_metadata
-            from .recording.writer import open_recording
 
-            recorder = open_recording(path, case, static_metadata(scenario, case),
-                                      spawn=args.spawn, connect=args.connect, force=args.force)
+            recorder = sink.open(path, case, static_metadata(scenario, case),
+                                 spawn=args.spawn, connect=args.connect, force=args.force)
             recorders.append(recorder)
         run = simulate(scenario, case, recorder=recorder,
                        progress=None if not args.json else False)

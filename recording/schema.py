@@ -187,6 +187,37 @@ _RECORDED = {
 
 
 
+def checked_segment(t, signals: Mapping, t_last: float) -> tuple[np.ndarray, dict]:
+    """One segment as a recorder keeps it: ``t`` (N,) float seconds, the recorded signals
+    (:data:`_RECORDED`) as (N, dim) float arrays.
+
+    Raises
+    ------
+    ValueError
+        if the times are not finite, go backwards (within the segment or before
+        ``t_last``, the previous segment's end), or a signal has not N rows.
+    """
+    t = np.asarray(t, dtype=float).reshape(-1)
+    n = t.size
+    if n == 0:
+        return t, {}
+    if not np.all(np.isfinite(t)):
+        raise ValueError("segment times are not finite")
+    if np.any(np.diff(t) < 0) or t[0] < t_last:
+        raise ValueError("segment times go backwards")
+    sig = {}
+    for name, value in signals.items():
+        if value is None or name not in _RECORDED:
+            continue
+        arr = np.asarray(value, dtype=float)
+        if arr.ndim == 1:
+            arr = arr.reshape(-1, 1)
+        if arr.ndim != 2 or arr.shape[0] != n:
+            raise ValueError(f"signal {name!r} has shape {arr.shape}, expected ({n}, dim)")
+        sig[name] = arr
+    return t, sig
+
+
 def adaptation_entities(unknowns) -> list[str]:
     """``/adaptation/<name>_hat`` for each unknown."""
     return [f"/adaptation/{name}_hat" for name in (unknowns or [])]

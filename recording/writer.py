@@ -42,7 +42,6 @@ from .blueprint import build_blueprint
 from .paths import free_path, free_suffix, with_suffix  # noqa: F401 (re-exported)
 from .schema import (
     _PALETTE,
-    _RECORDED,
     _SERIES_COLOURS,
     _SERIES_NAMES,
     _VECTOR_NAMES,
@@ -53,6 +52,7 @@ from .schema import (
     TIMELINE,
     VECTOR_ENTITIES,
     adaptation_entities,
+    checked_segment,
     jsonable,
 )
 from .world import World
@@ -109,16 +109,6 @@ def _markdown(case: str, static: Mapping) -> str:
         lines += ["## Versions", "", "| package | version |", "| --- | --- |"]
         lines += [f"| {k} | {v} |" for k, v in versions.items()]
     return "\n".join(lines)
-
-
-def _as_2d(name: str, value, n: int) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim == 1:
-        arr = arr.reshape(-1, 1)
-    if arr.ndim != 2 or arr.shape[0] != n:
-        raise ValueError(f"signal {name!r} has shape {arr.shape}, expected ({n}, dim)")
-    return arr
-
 
 
 # ------------------------------------------------------------------------ recorder
@@ -321,15 +311,10 @@ class Recorder:
         """Record one segment: ``t`` (N,) seconds, signals (N, dim) as in the data contract."""
         if self._closed:
             raise RuntimeError(f"recording {self.path} is closed")
-        t = np.asarray(t, dtype=float).reshape(-1)
+        t, sig = checked_segment(t, signals, self._t_last)
         n = t.size
         if n == 0:
             return
-        if not np.all(np.isfinite(t)):
-            raise ValueError("segment times are not finite")
-        if np.any(np.diff(t) < 0) or t[0] < self._t_last:
-            raise ValueError("segment times go backwards")
-        sig = {k: _as_2d(k, v, n) for k, v in signals.items() if v is not None and k in _RECORDED}
         self._pending.append((t, sig))
         self._t_last = float(t[-1])
         self.segments += 1

@@ -433,6 +433,14 @@ def _mapped(pid: int, fragment: str) -> bool:
         return False
 
 
+def _children(pid: int) -> list[int]:
+    """The child processes of ``pid`` (Linux)."""
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
 def _interrupt_when(argv, cwd: Path, ready, env=None, delay: float = 0.0):
     """Start ``argv``, wait until ``ready(proc)`` (then ``delay`` s), send SIGINT.
 
@@ -474,8 +482,9 @@ def _startup_moments():
          0.0, False),
         # an empty cache: the model is being derived (SymPy, seconds)
         ("model-derivation", _MODULE, lambda p: _mapped(p.pid, "_multiarray_umath"), 1.0, True),
-        # rerun's bindings mapped: rerun imported, the recording being set up
-        ("recording-setup", _MODULE, lambda p: _mapped(p.pid, "rerun_bindings"), 0.0, False),
+        # rerun's bindings mapped in the recording process: the recordings being set up
+        ("recording-setup", _MODULE,
+         lambda p: any(_mapped(c, "rerun_bindings") for c in _children(p.pid)), 0.0, False),
     ]
 
 
