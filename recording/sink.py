@@ -186,13 +186,14 @@ class RemoteRecorder:
             raise RuntimeError(f"recording {self.path} is closed")
         from .schema import checked_segment  # numpy: the command has it by now
 
-        t, sig = checked_segment(t, signals, self._t_last)
-        if t.size == 0:
-            return
-        self._t_last = float(t[-1])
-        self.segments += 1
-        self.samples += t.size
-        self.sink.send("segment", self.rid, t, sig)
+        with sigint_deferred():  # a Ctrl-C meanwhile takes effect once it is handed over
+            t, sig = checked_segment(t, signals, self._t_last)
+            if t.size == 0:
+                return
+            self._t_last = float(t[-1])
+            self.segments += 1
+            self.samples += t.size
+            self.sink.send("segment", self.rid, t, sig)
 
     def send_pending(self) -> None:
         """Have the child send what it holds of this recording."""
@@ -306,10 +307,6 @@ def main() -> None:
     the interpreter's teardown of Rerun, pyarrow and pandas would only delay the parent,
     which waits for this exit)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when it ends
-    try:  # the run comes first where the two compete for a core
-        os.nice(5)
-    except OSError:
-        pass
     code = serve()
     sys.stderr.flush()
     os._exit(code)

@@ -311,14 +311,15 @@ class Recorder:
         """Record one segment: ``t`` (N,) seconds, signals (N, dim) as in the data contract."""
         if self._closed:
             raise RuntimeError(f"recording {self.path} is closed")
-        t, sig = checked_segment(t, signals, self._t_last)
-        n = t.size
-        if n == 0:
-            return
-        self._pending.append((t, sig))
-        self._t_last = float(t[-1])
-        self.segments += 1
-        self.samples += n
+        with sigint_deferred():  # a Ctrl-C meanwhile takes effect once it is held
+            t, sig = checked_segment(t, signals, self._t_last)
+            n = t.size
+            if n == 0:
+                return
+            self._pending.append((t, sig))
+            self._t_last = float(t[-1])
+            self.segments += 1
+            self.samples += n
         if time.perf_counter() - self._last_send >= self.send_every:
             self.send_pending()
 

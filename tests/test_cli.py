@@ -371,21 +371,17 @@ def test_sigint_stops_a_real_run_and_keeps_its_recording(tmp_path):
         cwd=tmp_path, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True,  # its own session: the SIGINT below reaches it only
     )
+    seen = tmp_path / "seen.rrd"  # the file as it was on disk just before the SIGINT
     try:
         deadline = time.monotonic() + 300  # a guard against a hang, not a speed target
-        size, t_first = -1, None
-        while t_first is None:
+        # beyond the static data (~150 kB): segments on disk (a copy is taken at once and
+        # read afterwards: reading the growing file itself takes longer than the run)
+        while not (path.exists() and path.stat().st_size > 1_000_000):
             assert proc.poll() is None, f"run ended before the SIGINT: {proc.communicate()}"
             assert time.monotonic() < deadline, "no segment recorded in time"
-            if path.exists() and path.stat().st_size != size:
-                size = path.stat().st_size
-                try:  # a file still being written reads back, once its header is there
-                    t_seen = read_recording(path)[0]
-                except RecordingError:
-                    continue
-                if t_seen.size > 1:  # more than the initial point
-                    t_first = float(t_seen[-1])
-            time.sleep(0.05)
+            time.sleep(0.01)
+        shutil.copyfile(path, seen)
+        assert proc.poll() is None, f"run ended before the SIGINT: {proc.communicate()}"
         caught = _catches_sigint(proc.pid)
         assert caught in (True, None), "the run does not handle SIGINT"
         proc.send_signal(signal.SIGINT)
@@ -400,6 +396,12 @@ def test_sigint_stops_a_real_run_and_keeps_its_recording(tmp_path):
     assert "KeyboardInterrupt" not in stderr
     assert not list((tmp_path / "out").glob("*.png"))  # no figures of a partial run
 
+    try:  # a file still being written reads back, once its header is there
+        t_seen = read_recording(seen)[0]
+    except RecordingError as exc:
+        pytest.fail(f"the file on disk before the SIGINT does not read back: {exc}")
+    assert t_seen.size > 1  # more than the initial point
+    t_first = float(t_seen[-1])
     t, signals, meta = read_recording(path)
     print(f"SIGINT after the segment ending at t = {t_first:.2f} s; recorded up to {t[-1]:.2f} s")
     horizon = 200.0
