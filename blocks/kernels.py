@@ -116,7 +116,7 @@ def kernels(model: NumericModel) -> ModuleType:
     digest = hashlib.sha256(text.encode()).hexdigest()[:20]
     path = codegen.cache_dir() / f"kernels_{digest}.py"
     if not path.exists() or path.read_text() != text:
-        codegen.write_atomically(path, text)
+        codegen.write_generated(path, text)
     module = codegen.load_module(path)
     _LOADED[key] = module
     return module

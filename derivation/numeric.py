@@ -44,7 +44,7 @@ def generated_module(inputs: ModelInputs | None = None) -> ModuleType:
 
         model = SymbolicModel(inputs, compact=True)
         source = codegen.generate_source(bundles(model), header=repr(inputs.as_dict()))
-        codegen.write_atomically(path, source)
+        codegen.write_generated(path, source)
     module = codegen.load_module(path)
     module.INPUTS = inputs
     _MODULES[key] = module

@@ -10,6 +10,7 @@
     posforce sweep    FILE|STUDY [--out DIR] [--scheduler ADDRESS] [--workers N]
                       [--resume] [--record] [--no-figures]
     posforce sweep-report DIR
+    posforce cache    [--prune | --clear]
 
 Bad input gets one line on stderr and exit status 2; a run stopped by Ctrl-C
 exits 130 and one that fails midway exits 1, both keeping what they recorded.
@@ -411,7 +412,36 @@ def build_parser():
     p = sub.add_parser("sweep-report", help="redraw a sweep's figures from its Parquet file")
     p.add_argument("dir", metavar="DIR")
     p.set_defaults(func=cmd_sweep_report)
+
+    p = sub.add_parser("cache", help="the cache of generated and compiled code: size, prune, clear")
+    what = p.add_mutually_exclusive_group()
+    what.add_argument("--prune", action="store_true",
+                      help="remove the least recently used modules down to POSFORCE_CACHE_MAX_MB")
+    what.add_argument("--clear", action="store_true",
+                      help="remove every generated module (generated and compiled again on use)")
+    p.set_defaults(func=cmd_cache)
     return parser
+
+
+# ------------------------------------------------------------------ cache
+def cmd_cache(args) -> int:
+    from .derivation import codegen
+
+    where = codegen.cache_dir()
+    bound = codegen.cache_bound()  # a bad POSFORCE_CACHE_MAX_MB is bad input (exit 2)
+    if args.clear:
+        n, freed = codegen.clear_cache(where)
+        print(f"{where}: removed {n} generated modules, {freed / 1e6:.1f} MB")
+        return 0
+    if args.prune:
+        removed = codegen.prune_cache(where)
+        print(f"{where}: removed {len(removed)} least recently used modules")
+    entries = codegen.cache_entries(where)
+    size = sum(e[3] for e in entries)
+    print(f"{where}: {len(entries)} generated modules, {size / 1e6:.1f} MB "
+          f"(bound {bound / 1e6:.0f} MB, POSFORCE_CACHE_MAX_MB; modules used in the last "
+          f"{codegen.CACHE_GRACE_S / 3600:.0f} h are kept)")
+    return 0
 
 
 def _interrupt(exc: BaseException) -> bool:

@@ -328,7 +328,7 @@ class CompiledEngine:
         digest = hashlib.sha256(text.encode()).hexdigest()[:20]
         path = codegen.cache_dir() / f"engine_{digest}.py"
         if not path.exists() or path.read_text() != text:
-            codegen.write_atomically(path, text)
+            codegen.write_generated(path, text)
         self.path = path
         self.module = codegen.load_module(path)
         self._packs = packs
