@@ -30,7 +30,7 @@ import textwrap
 from pathlib import Path
 from types import ModuleType
 
-from ..derivation import codegen
+from ..derivation import cache, codegen
 from ..derivation.numeric import NumericModel
 
 _TEMPLATES: list = []
@@ -116,8 +116,8 @@ def kernels(model: NumericModel) -> ModuleType:
     digest = hashlib.sha256(text.encode()).hexdigest()[:20]
     path = codegen.cache_dir() / f"kernels_{digest}.py"
     if not path.exists() or path.read_text() != text:
-        codegen.write_generated(path, text)
-    module = codegen.load_module(path)
+        cache.write_generated(path, text)
+    module = cache.load_generated(path)
     _LOADED[key] = module
     return module
 

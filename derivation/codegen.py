@@ -17,11 +17,9 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import json
-import math
 import os
 import sys
 import tempfile
-import time
 from pathlib import Path
 from types import ModuleType
 
@@ -136,7 +134,7 @@ def generate_source(bundles: dict, header: str = "") -> str:
 
 
 def load_module(path: Path) -> ModuleType:
-    """Import a generated module from its file (and mark it used, see :func:`prune_cache`)."""
+    """Import a generated module from its file."""
     name = f"_posforce_generated_{path.stem}"
     if name in sys.modules:
         return sys.modules[name]
@@ -145,7 +143,6 @@ def load_module(path: Path) -> ModuleType:
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     sys.modules[name] = module
-    mark_used(path)
     return module
 
 
@@ -155,109 +152,3 @@ def write_atomically(path: Path, text: str) -> None:
     with os.fdopen(fd, "w") as fh:
         fh.write(text)
     os.replace(tmp, path)
-
-
-def write_generated(path: Path, text: str) -> None:
-    """Write a new generated module into the cache, then keep the cache within its
-    bound (:func:`prune_cache`: a new module is where the cache grows)."""
-    write_atomically(path, text)
-    prune_cache(path.parent)
-
-
-# ------------------------------------------------------------ the cache's bound
-
-#: the generated modules' name prefixes (the model, the blocks' kernels, the engines)
-GENERATED = ("model_", "kernels_", "engine_")
-#: default bound of the cache, in MB (``$POSFORCE_CACHE_MAX_MB`` overrides it)
-CACHE_MAX_MB = 512.0
-#: a module used more recently than this (s) is never pruned (another process may be
-#: loading it)
-CACHE_GRACE_S = 86400.0
-
-
-def mark_used(path: Path) -> None:
-    """Record that ``path`` was used: its access time is set to now and its modification
-    time kept (numba's cache of the module is keyed on the modification time)."""
-    try:
-        st = path.stat()
-        os.utime(path, ns=(time.time_ns(), st.st_mtime_ns))
-    except OSError:  # a read-only cache: nothing is pruned there either
-        pass
-
-
-def cache_entries(directory: Path | None = None) -> list[tuple[Path, list[Path], float, int]]:
-    """The generated modules of the cache, least recently used first: (module, its files
-    (the module, its bytecode and numba's index and data files), last use, bytes)."""
-    directory = directory or cache_dir()
-    pycache = directory / "__pycache__"
-    compiled: dict[str, list[Path]] = {}
-    if pycache.is_dir():
-        for f in pycache.iterdir():
-            compiled.setdefault(f.name.split(".", 1)[0], []).append(f)
-    entries = []
-    for module in directory.glob("*.py"):
-        if not module.name.startswith(GENERATED):
-            continue
-        files = [module, *compiled.get(module.stem, [])]
-        try:
-            used = module.stat().st_atime
-            size = sum(f.stat().st_size for f in files)
-        except OSError:  # removed meanwhile by another process
-            continue
-        entries.append((module, files, used, size))
-    return sorted(entries, key=lambda e: e[2])
-
-
-def cache_bound() -> float:
-    """The cache's bound in bytes: ``$POSFORCE_CACHE_MAX_MB``, else :data:`CACHE_MAX_MB`
-    (ScenarioError naming the variable and value if it is not a positive number)."""
-    value = os.environ.get("POSFORCE_CACHE_MAX_MB")
-    if value is None:
-        return CACHE_MAX_MB * 1e6
-    try:
-        mb = float(value)
-    except ValueError:
-        mb = math.nan
-    if not mb > 0:
-        from ..errors import ScenarioError
-
-        raise ScenarioError(f"POSFORCE_CACHE_MAX_MB = {value!r}: must be a positive number")
-    return mb * 1e6
-
-
-def _remove(files: list[Path]) -> int:
-    freed = 0
-    for f in files:
-        try:
-            size = f.stat().st_size
-            f.unlink()
-            freed += size
-        except OSError:  # gone already
-            pass
-    return freed
-
-
-def prune_cache(directory: Path | None = None, max_bytes: float | None = None,
-                grace_s: float = CACHE_GRACE_S) -> list[Path]:
-    """Remove the least recently used generated modules (with their compiled code) until
-    the cache holds at most ``max_bytes`` (default ``$POSFORCE_CACHE_MAX_MB``, else
-    :data:`CACHE_MAX_MB`); modules used within ``grace_s`` seconds are kept whatever
-    the size.  A removed module is generated and compiled again when next needed.
-    Returns the modules removed."""
-    bound = cache_bound() if max_bytes is None else max_bytes
-    entries = cache_entries(directory)
-    total = sum(e[3] for e in entries)
-    now = time.time()
-    removed = []
-    for module, files, used, _ in entries:
-        if total <= bound or now - used < grace_s:
-            break
-        total -= _remove(files)
-        removed.append(module)
-    return removed
-
-
-def clear_cache(directory: Path | None = None) -> tuple[int, int]:
-    """Remove every generated module and its compiled code: (modules, bytes) removed."""
-    entries = cache_entries(directory)
-    return len(entries), sum(_remove(files) for _, files, _, _ in entries)

@@ -17,7 +17,7 @@ from types import ModuleType
 import numpy as np
 
 from ..errors import ModelError
-from . import codegen
+from . import cache, codegen
 from .parameters import (
     LUMPED_NAMES,
     PARAM_NAMES,
@@ -44,8 +44,8 @@ def generated_module(inputs: ModelInputs | None = None) -> ModuleType:
 
         model = SymbolicModel(inputs, compact=True)
         source = codegen.generate_source(bundles(model), header=repr(inputs.as_dict()))
-        codegen.write_generated(path, source)
-    module = codegen.load_module(path)
+        cache.write_generated(path, source)
+    module = cache.load_generated(path)
     module.INPUTS = inputs
     _MODULES[key] = module
     return module

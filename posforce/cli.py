@@ -425,22 +425,22 @@ def build_parser():
 
 # ------------------------------------------------------------------ cache
 def cmd_cache(args) -> int:
-    from .derivation import codegen
+    from .derivation import cache, codegen
 
     where = codegen.cache_dir()
-    bound = codegen.cache_bound()  # a bad POSFORCE_CACHE_MAX_MB is bad input (exit 2)
+    bound = cache.cache_bound()  # a bad POSFORCE_CACHE_MAX_MB is bad input (exit 2)
     if args.clear:
-        n, freed = codegen.clear_cache(where)
+        n, freed = cache.clear_cache(where)
         print(f"{where}: removed {n} generated modules, {freed / 1e6:.1f} MB")
         return 0
     if args.prune:
-        removed = codegen.prune_cache(where)
+        removed = cache.prune_cache(where)
         print(f"{where}: removed {len(removed)} least recently used modules")
-    entries = codegen.cache_entries(where)
+    entries = cache.cache_entries(where)
     size = sum(e[3] for e in entries)
     print(f"{where}: {len(entries)} generated modules, {size / 1e6:.1f} MB "
           f"(bound {bound / 1e6:.0f} MB, POSFORCE_CACHE_MAX_MB; modules used in the last "
-          f"{codegen.CACHE_GRACE_S / 3600:.0f} h are kept)")
+          f"{cache.CACHE_GRACE_S / 3600:.0f} h are kept)")
     return 0
 
 

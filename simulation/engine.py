@@ -31,7 +31,7 @@ import textwrap
 import numpy as np
 
 from ..blocks.kernels import kernels
-from ..derivation import codegen
+from ..derivation import cache, codegen
 from . import engine_bdf, engine_rk45
 from .diagram import Diagram
 from .evaluate import CompiledDiagram
@@ -328,9 +328,9 @@ class CompiledEngine:
         digest = hashlib.sha256(text.encode()).hexdigest()[:20]
         path = codegen.cache_dir() / f"engine_{digest}.py"
         if not path.exists() or path.read_text() != text:
-            codegen.write_generated(path, text)
+            cache.write_generated(path, text)
         self.path = path
-        self.module = codegen.load_module(path)
+        self.module = cache.load_generated(path)
         self._packs = packs
         self.layout = layout
         self.theta = layout.theta([pack(compiled.params) for pack in packs])

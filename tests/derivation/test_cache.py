@@ -1,4 +1,4 @@
-"""The cache of generated and compiled code stays within its bound (derivation.codegen)."""
+"""The cache of generated and compiled code stays within its bound (derivation.cache)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from posforce.derivation import codegen
+from posforce.derivation import cache
 
 ROOT = Path(__file__).resolve().parents[2]
 DAY = 86400.0
@@ -35,7 +35,7 @@ def test_loading_a_generated_module_marks_it_used_and_keeps_numbas_key(tmp_path)
     long_ago = time.time() - 30 * DAY
     os.utime(path, (long_ago, long_ago))
     mtime = path.stat().st_mtime_ns
-    assert codegen.load_module(path).VALUE == 42
+    assert cache.load_generated(path).VALUE == 42
     assert time.time() - path.stat().st_atime < 60  # used now
     assert path.stat().st_mtime_ns == mtime  # numba's cache index is keyed on it
 
@@ -46,23 +46,23 @@ def test_the_cache_is_pruned_least_recently_used_first_down_to_its_bound(tmp_pat
     recent = _module(tmp_path, "engine_cccc", 1000, used_days_ago=2)
     other = tmp_path / "notes.py"  # not generated: never touched
     other.write_text("x = 1\n")
-    removed = codegen.prune_cache(tmp_path, max_bytes=4500)
+    removed = cache.prune_cache(tmp_path, max_bytes=4500)
     assert removed == [old[0], older_engine[0]]
     assert not any(f.exists() for f in old + older_engine)
     assert all(f.exists() for f in recent) and other.exists()
-    assert sum(e[3] for e in codegen.cache_entries(tmp_path)) == 4000
+    assert sum(e[3] for e in cache.cache_entries(tmp_path)) == 4000
 
 
 def test_a_module_used_within_the_grace_period_is_never_pruned(tmp_path):
     in_use = _module(tmp_path, "engine_dddd", 1000, used_days_ago=0.5)
-    assert codegen.prune_cache(tmp_path, max_bytes=1) == []
+    assert cache.prune_cache(tmp_path, max_bytes=1) == []
     assert all(f.exists() for f in in_use)
 
 
 def test_writing_a_new_generated_module_prunes_the_cache(tmp_path, monkeypatch):
     stale = _module(tmp_path, "model_eeee", 100_000, used_days_ago=40)
     monkeypatch.setenv("POSFORCE_CACHE_MAX_MB", "0.1")
-    codegen.write_generated(tmp_path / "model_ffff.py", "VALUE = 1\n")
+    cache.write_generated(tmp_path / "model_ffff.py", "VALUE = 1\n")
     assert not stale[0].exists() and (tmp_path / "model_ffff.py").exists()
 
 
@@ -74,7 +74,7 @@ def test_a_real_engines_compiled_files_are_counted_with_it():
 
     engine = compiled_engine(build_diagram(paper_scenario(), "nonadaptive"))
     engine.trace([0.0], engine.diagram.x0[None, :])  # compiled, or loaded from numba's cache
-    entry = next(e for e in codegen.cache_entries(engine.path.parent) if e[0] == engine.path)
+    entry = next(e for e in cache.cache_entries(engine.path.parent) if e[0] == engine.path)
     names = [f.name for f in entry[1]]
     assert any(n.startswith(f"{engine.path.stem}.trace-") and n.endswith(".nbi") for n in names)
     assert entry[3] > engine.path.stat().st_size
