@@ -115,8 +115,14 @@ def cmd_simulate(args) -> int:
     if not args.no_record:
         from .recording.sink import RecordingProcess
 
-        sink = RecordingProcess(
-            notify=lambda message: print(f"posforce simulate: {message}", file=sys.stderr))
+        try:
+            sink = RecordingProcess(
+                notify=lambda message: print(f"posforce simulate: {message}", file=sys.stderr))
+        except OSError as exc:
+            from .errors import RecordingError
+
+            raise RecordingError(f"cannot start the recording process ({exc}); "
+                                 "--no-record runs without it") from None
     try:
         code = _simulate(args, sink)
     finally:

@@ -201,3 +201,16 @@ def test_a_recording_process_that_dies_fails_the_command_in_one_line(tmp_path):
     assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
     assert lines[0].startswith("posforce simulate: the recording process ended early"), lines
     assert "samples" in proc.stdout  # the run itself was computed and summarized
+
+
+def test_a_recording_process_that_cannot_start_is_one_line_and_exit_1(tmp_path):
+    shutil.copy(DATA / "short.toml", tmp_path / "short.toml")
+    script = ("import sys; from posforce import cli; sys.executable = '/nonexistent/python'; "
+              "sys.exit(cli.main(sys.argv[1:]))")
+    proc = subprocess.run(
+        [sys.executable, "-c", script, "simulate", "--scenario", "short.toml", "--out", "out"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "cannot start the recording process" in lines[0], lines
+    assert not (tmp_path / "out").exists()  # nothing half-made
