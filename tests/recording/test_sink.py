@@ -19,6 +19,7 @@ from posforce.recording.reader import read_recording
 from posforce.recording.sink import _HEADER, RecordingProcess, serve
 from posforce.recording.writer import open_recording
 from tests.doubles import synthetic_run
+from tests.test_cli import _children
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "tests" / "data"
@@ -147,8 +148,7 @@ def test_a_command_killed_outright_leaves_its_recording_closed_by_the_recording_
             assert proc.poll() is None, proc.communicate()
             assert time.monotonic() < deadline, "no recording in time"
             time.sleep(0.02)
-        children = [int(c) for c in
-                    Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()]
+        children = _children(proc.pid)
         assert children, "no recording process"
         time.sleep(0.3)
         os.kill(proc.pid, signal.SIGKILL)
