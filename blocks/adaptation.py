@@ -18,7 +18,7 @@ from numba import njit
 from .ports import Ports, block, f64, state_out
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def adaptation_rate(Ys: np.ndarray, Gamma: np.ndarray,
                     out: np.ndarray) -> None:
     """The adaptation law (36): a_hat_dot = -Gamma Y^T s (``Ys`` = Y^T s)."""
@@ -30,7 +30,7 @@ def adaptation_rate(Ys: np.ndarray, Gamma: np.ndarray,
         out[i] = acc
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def projected(rate: np.ndarray, a_hat: np.ndarray, low: np.ndarray,
               high: np.ndarray, out: np.ndarray) -> None:
     """The rate with the components frozen that sit at a bound and point outward."""

@@ -19,7 +19,7 @@ from .ports import Ports, block, f64, vec
 EMPTY = np.zeros(0)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def allocate(u_p: np.ndarray, u_f: np.ndarray, B1inv_JwT: np.ndarray,
              out: np.ndarray) -> None:
     """The allocation (24): u = u_p - B1^-1 J_w^T u_f."""

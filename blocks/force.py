@@ -56,7 +56,7 @@ def _z_m1_pinv(M1: np.ndarray, Jw: np.ndarray, JwT: np.ndarray, out: np.ndarray)
     out[:, :] = np.linalg.pinv(Jw @ np.linalg.pinv(M1) @ JwT) @ Jw
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def z_m1(M1: np.ndarray, Jw: np.ndarray, out: np.ndarray,
          work: tuple) -> None:
     """Z M1 = (J_w M1^-1 J_w^T)^-1 J_w, with Z of (23) the inertia-weighted inverse of J_w^T.
@@ -86,7 +86,7 @@ def z_m1_of(M1: np.ndarray, Jw: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def force_feedback(ZM1: np.ndarray, w: np.ndarray, dw: np.ndarray, w_d: np.ndarray,
                    dw_d: np.ndarray, ddw_d: np.ndarray, K0: np.ndarray,
                    K1: np.ndarray, out: np.ndarray) -> None:
@@ -102,7 +102,7 @@ def force_feedback(ZM1: np.ndarray, w: np.ndarray, dw: np.ndarray, w_d: np.ndarr
             out[i] += ZM1[i, r] * acc
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def force_law(v: np.ndarray, lambda_d: np.ndarray, Kf: np.ndarray,
               lambda_h: np.ndarray, out: np.ndarray) -> None:
     """The force controller (26): u_f = v + lambda_d - K_f e_lambda, e_lambda = lambda_h - lambda_d.
@@ -115,7 +115,7 @@ def force_law(v: np.ndarray, lambda_d: np.ndarray, Kf: np.ndarray,
         out[i] = acc
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def force_law_exact(v: np.ndarray, lambda_d: np.ndarray, Kf: np.ndarray,
                     lam_free: np.ndarray, lam_gain: np.ndarray, u_p: np.ndarray,
                     B1inv_JwT: np.ndarray, out: np.ndarray,

@@ -53,9 +53,14 @@ def model_kernel(func=None, *, allocates: bool = False):
     """Mark a function of a block's module as a model kernel (see the module docstring).
 
     A kernel is compiled without numba's reference counting (``_nrt=False``: on these
-    small arrays the counting costs more than the arithmetic), so it must not allocate;
-    the functions it calls inherit that and must not allocate either (the laws, given
-    their output arrays).  ``allocates=True`` (the tracer's kernels) compiles it with.
+    small arrays the counting costs more than the arithmetic), so it must not allocate.
+    The functions it calls do not inherit that: each compiled function keeps its own
+    options, and one with reference counting increments and decrements (atomically)
+    every array it is handed.  So the laws and the linear algebra a kernel calls, given
+    their output arrays, are compiled ``_nrt=False`` too, and so are the generated
+    model's ``_into`` functions (:data:`posforce.derivation.codegen.INTO_OPTIONS`);
+    ``tests/blocks/test_kernels.py`` checks it.  ``allocates=True`` (the tracer's
+    kernels) compiles a kernel with reference counting.
     """
     def mark(f):
         f.allocates = allocates

@@ -2,8 +2,8 @@
 
 The matrices of the closed loop are tiny (at most 7 x 7): a call into BLAS or
 LAPACK from numba (``A @ x``, ``np.linalg.solve``) costs 10-40 times the
-arithmetic, so the laws use these loops instead.  Each is ``njit(cache=True)``
-and callable from Python as well; none assumes a memory layout.
+arithmetic, so the laws use these loops instead.  Each is ``njit(cache=True,
+_nrt=False)`` and callable from Python as well; none assumes a memory layout.
 
 :func:`solve` and :func:`solve_matrix` are Gaussian elimination with partial
 pivoting (a 1 x 1 system is a division); an exactly singular matrix raises
@@ -14,7 +14,9 @@ Every function writes its result into ``out`` (the solvers use a ``work`` matrix
 n x n, for the elimination) and returns nothing: nothing here allocates, so the
 engine's kernels, which call these and run without numba's reference counting
 (``_nrt=False``: on arrays this small the counting costs more than the
-arithmetic), can.  ``out`` must not be an input.
+arithmetic), can, and these are compiled without it too (a function compiled with
+it would count every array it is handed, whoever calls it).  ``out`` must not be
+an input.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def matvec(A: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
     """A x."""
     n, m = A.shape
@@ -34,7 +36,7 @@ def matvec(A: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
         out[i] = acc
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def matvec_t(A: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
     """A^T x."""
     n, m = A.shape
@@ -46,7 +48,7 @@ def matvec_t(A: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
             out[j] += A[i, j] * xi
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def matmat(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
     """A B."""
     n, m = A.shape
@@ -60,7 +62,7 @@ def matmat(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
                 out[i, j] += a * B[k, j]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _eliminate(A: np.ndarray, B: np.ndarray, U: np.ndarray) -> None:
     """Solve A X = B in place of B (n x m) by elimination with partial pivoting; U (n x n)
     is the work matrix A is copied into."""
@@ -101,7 +103,7 @@ def _eliminate(A: np.ndarray, B: np.ndarray, U: np.ndarray) -> None:
 
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def solve_matrix(A: np.ndarray, B: np.ndarray, out: np.ndarray,
                  work: np.ndarray) -> None:
     """X with A X = B (n x n, n x m)."""
@@ -120,7 +122,7 @@ def solve_matrix(A: np.ndarray, B: np.ndarray, out: np.ndarray,
     _eliminate(A, out, work)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def solve(A: np.ndarray, b: np.ndarray, out: np.ndarray,
           work: np.ndarray) -> None:
     """x with A x = b (n x n, n)."""

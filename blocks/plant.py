@@ -36,7 +36,7 @@ from .ports import Ports, block, f64, vec
 EMPTY = np.zeros(0)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def contact(lam_free: np.ndarray, lam_gain: np.ndarray, u: np.ndarray,
             out: np.ndarray) -> None:
     """The contact force of (23) with stabilization: lambda_h = lam_free + lam_gain u."""
@@ -48,7 +48,7 @@ def contact(lam_free: np.ndarray, lam_gain: np.ndarray, u: np.ndarray,
         out[i] = acc
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def plant_derivative(dw, u, T, MJ, MB, Mn, lam_free, lam_gain, out, lam):
     """(13) with the multiplier of (22)-(23): q_dot = T w_dot, w_dd = M1^-1 (B1 u + J_w^T
     lambda_h - n1), lambda_h = :func:`contact` (the ``M1^-1`` products from the terms).

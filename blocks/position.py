@@ -27,7 +27,7 @@ from .ports import Ports, block, f64
 EMPTY = np.zeros(0)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def sliding_variables(e: np.ndarray, de: np.ndarray, dzeta_d: np.ndarray,
                       ddzeta_d: np.ndarray, Lambda: np.ndarray, out: np.ndarray):
     """The reference velocity, its derivative and the sliding variable of (25).
@@ -48,7 +48,7 @@ def sliding_variables(e: np.ndarray, de: np.ndarray, dzeta_d: np.ndarray,
         out[2, i] = de[i] + Le
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def position_law(known: np.ndarray, Y: np.ndarray, a: np.ndarray, e: np.ndarray,
                  s: np.ndarray, Kp: np.ndarray, Kd: np.ndarray,
                  out: np.ndarray) -> None:

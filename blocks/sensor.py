@@ -19,7 +19,7 @@ from numba import njit
 from .ports import block, f64, state_out, vec
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def sensor_rate(lambda_h: np.ndarray, lambda_meas: np.ndarray, tau: float,
                 out: np.ndarray) -> None:
     """The sensor's lag: lambda_meas_dot = (lambda_h - lambda_meas) / tau."""

@@ -51,6 +51,15 @@ def cache_key(inputs: dict) -> str:
 NUMBA_SUFFIX = "_nb"
 #: suffix of the variant that fills arrays it is given (see :func:`generate_source`)
 INTO_SUFFIX = "_into"
+#: numba's options for the two variants (:func:`posforce.derivation.numeric.jitted_module`).
+#: They live here, in a module the cache key hashes, because numba's cache of a function
+#: is keyed on its code and its file, not on its options: new options must be a new file.
+#: The ``_into`` variants allocate nothing and are what the compiled kernels call once
+#: per right-hand side, so they run without numba's reference counting (an atomic
+#: increment and decrement per array argument, a fifth of the right-hand side's time
+#: when they had it).
+NUMBA_OPTIONS = {"cache": True}
+INTO_OPTIONS = {"cache": True, "_nrt": False}
 
 
 def generate_source(bundles: dict, header: str = "") -> str:

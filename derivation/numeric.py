@@ -4,7 +4,9 @@ Importing this module does not import SymPy; only a cache miss does.  The
 generated functions exist twice over the same source file: as Python
 (``NumericModel.fn``) and compiled by numba (``NumericModel.jit``, each function
 ``njit(cache=True)`` of its ``_nb`` variant -- the same expressions, arrays filled
-element by element -- in the same file, so numba's on-disk cache sits next
+element by element -- and its ``_into`` variant, compiled without reference counting
+(the options are :data:`codegen.NUMBA_OPTIONS`, :data:`codegen.INTO_OPTIONS`),
+in the same file, so numba's on-disk cache sits next
 to the generated module in the cache directory and is invalidated with it: a new
 derivation is a new file).  Importing this module does not import numba either.
 """
@@ -78,9 +80,9 @@ def jitted_module(inputs: ModelInputs | None = None) -> ModuleType:
         # a dispatcher compiles on its first call: bundles no compiled code calls
         # (energy, generalized, ...) are never compiled
         if attr.endswith(suffix):
-            setattr(module, attr[:-len(suffix)], njit(cache=True)(value))
+            setattr(module, attr[:-len(suffix)], njit(**codegen.NUMBA_OPTIONS)(value))
         elif attr.endswith(codegen.INTO_SUFFIX):
-            setattr(module, attr, njit(cache=True)(value))
+            setattr(module, attr, njit(**codegen.INTO_OPTIONS)(value))
     module.SOURCE = source
     sys.modules[name] = module
     _JIT[name] = module
