@@ -64,12 +64,12 @@ COMPILED = ("RK45", "BDF")
 #: ``method = "auto"`` on the compiled engine: the compiled integrator of each case that
 #: integrates the paper's 20 s scenario fastest (benchmarks/diagram_speed.py, best of 2
 #: to 4 alternated runs).  The nonadaptive loop is mildly stiff (a Jacobian eigenvalue
-#: near -120 1/s): the compiled RK45 needs 15158 evaluations (0.038 s of integration,
-#: 0.090 s in all), the compiled BDF 3185 with its 98 Jacobians (0.010 s, 0.045 s).  In
-#: the adaptive start-up transient (oscillatory eigenvalues ~ 24 +- 2570j) BDF takes
-#: more and smaller steps: 21582 evaluations in 0.063 s of integration, RK45 29996 in
-#: 0.074 s, but with twice the steps' samples to trace the whole run takes longer
-#: (0.157 s against RK45's 0.142 s) and lands farther from LSODA's final state
+#: near -120 1/s): the compiled RK45 needs 15158 evaluations (0.031 s of integration,
+#: 0.083 s in all), the compiled BDF 3185 with its 98 Jacobians (0.008 s, 0.046 s).  In
+#: the adaptive start-up transient (oscillatory, growing modes up to ~ 470 +- 8900j 1/s)
+#: BDF takes more and smaller steps: 21582 evaluations in 0.049 s of integration, RK45
+#: 29996 in 0.056 s, but with 1.6 times the steps' samples to trace the whole run takes
+#: longer (0.139 s against RK45's 0.121 s) and lands farther from LSODA's final state
 #: (2.5e-3 against 8.1e-4): RK45 there.  With the force sensor's lag (``force_loop =
 #: "sensor"``, tau = 1 ms) both cases are stiff (AUTO_SENSOR): the compiled RK45 stalls
 #: (2 million evaluations in 5 s of the adaptive case), the compiled BDF integrates 20 s
