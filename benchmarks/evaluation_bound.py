@@ -169,19 +169,13 @@ def main() -> int:
           f"({model_us / rhs_us:.0%}), the blocks' own work {rhs_us - model_us:.2f} us")
 
     # 3. the python engine, and the bound
-    def python_engine():
-        run = simulate(sc, "adaptive", engine="python", progress=False)
-        python_engine.integration = min(getattr(python_engine, "integration", np.inf),
-                                        run.extra["integration_wall_s"])
-        python_engine.evaluations = run.extra["rhs_evaluations"]
-
     simulate(replace(sc, horizon=0.01, segments=1), "adaptive", engine="python",
              progress=False)
-    for _ in range(args.repeat):
-        python_engine()
-    a_s = python_engine.integration
+    runs = [simulate(sc, "adaptive", engine="python", progress=False).extra
+            for _ in range(args.repeat)]
+    a_s = min(r["integration_wall_s"] for r in runs)
     bound = n_min * rhs_us * 1e-6
-    print(f"python engine (a), LSODA: {python_engine.evaluations} evaluations, integration "
+    print(f"python engine (a), LSODA: {runs[0]['rhs_evaluations']} evaluations, integration "
           f"{a_s:.4f} s (best of {args.repeat})")
     print(f"lower bound of the compiled integration: {n_min} x {rhs_us:.2f} us = "
           f"{bound:.4f} s (no integrator overhead, the switch free); ratio to (a) "

@@ -61,6 +61,12 @@ def _default_notify(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
+def _first_line(exc: BaseException) -> str:
+    """An exception as one line: its message's first line, or its type's name."""
+    lines = str(exc).splitlines()
+    return lines[0] if lines else type(exc).__name__
+
+
 class RecordingProcess:
     """The parent's end of the recording process (started by the constructor).
 
@@ -276,8 +282,7 @@ def serve(stream=None, out=None) -> int:
             elif op == "close":
                 recorders[rid].close()
         except Exception as exc:  # the first failure is the status; the others go on
-            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            error = error or f"recording {op}: {first}"
+            error = error or f"recording {op}: {_first_line(exc)}"
             rec = recorders.pop(rid, None)
             if rec is not None:
                 try:
@@ -289,13 +294,13 @@ def serve(stream=None, out=None) -> int:
                 try:
                     recorders[rid].send_pending()
                 except Exception as exc:
-                    error = error or f"recording send: {str(exc).splitlines()[0]}"
+                    error = error or f"recording send: {_first_line(exc)}"
             unsent.clear()
     for rec in recorders.values():  # the end (or the parent gone): all it was handed
         try:
             rec.close()
         except Exception as exc:
-            error = error or f"recording close: {str(exc).splitlines()[0]}"
+            error = error or f"recording close: {_first_line(exc)}"
     kept = {str(rec.path): rec.kept for rec in recorders.values()}
     out.write(json.dumps({"error": error, "kept": kept}) + "\n")
     out.flush()

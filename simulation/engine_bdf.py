@@ -628,7 +628,6 @@ def bdf_advance(state, y, f, K, M, t_bound, t_stop, max_steps, rtol, atol, max_s
     return status
 
 
-#: the templates the engine module compiles, in order (after engine_rk45's)
 #: the templates that call ``rhs_into``, compiled ``inline='always'`` into their callers.
 #: numba compiles every function that calls the diagram's right-hand side into a library
 #: of its own with the whole right-hand side linked in and optimized again, and LLVM
@@ -638,5 +637,6 @@ def bdf_advance(state, y, f, K, M, t_bound, t_stop, max_steps, rtol, atol, max_s
 #: the compiled RK45's 8 s)
 INLINE = ("bdf_jacobian", "bdf_newton")
 
+#: the templates the engine module compiles, in order (after engine_rk45's)
 TEMPLATES = (bdf_rms, bdf_r_entry, bdf_change_D, bdf_lu, bdf_lu_solve, bdf_column_max,
              bdf_jacobian, bdf_newton, bdf_order_factor, bdf_dense, bdf_advance)
