@@ -28,6 +28,11 @@ import sys
 from pathlib import Path
 
 from .errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, PosforceError, UsageError
+from .interrupts import guard_extension_imports, is_interrupt
+
+# before any extension module is imported: a Ctrl-C while one initializes is taken
+# after it, as a KeyboardInterrupt (see guard_extension_imports)
+guard_extension_imports()
 
 
 # ------------------------------------------------------------------ verify
@@ -190,19 +195,15 @@ def _simulate(args, sink) -> int:
             paths = paper_figures(runs, out, suffix=tag)
             for s in summaries.values():
                 s["figures"] = [str(p) for p in paths]
-    except (KeyboardInterrupt, SystemError) as exc:
+    except Exception as exc:  # noqa: BLE001 -- re-raised unless a Ctrl-C
         # outside the integration (which stops by itself and reports above): during
-        # imports, the model load, the recording's set-up, the figures
-        if not _interrupt(exc):
+        # imports, the model load, the recording's set-up, the figures; an extension
+        # interrupted while it initializes reports the KeyboardInterrupt as its cause
+        if not is_interrupt(exc):
             raise
-        _ignore_sigint()
-        if sink is not None:
-            sink.end()  # what the recordings were handed is on disk before the line
-        kept = [str(r.path) for r in recorders if r.kept]
-        saved = f"; kept {', '.join(kept)}" if kept else ""
-        print(f"posforce simulate: interrupted{saved}", file=sys.stderr)
-        _drop_if_empty(out, created)
-        return EXIT_INTERRUPTED
+        return _simulate_interrupted(sink, recorders, out, created)
+    except KeyboardInterrupt:
+        return _simulate_interrupted(sink, recorders, out, created)
     if code:
         _drop_if_empty(out, created)
     if args.json:
@@ -213,6 +214,19 @@ def _simulate(args, sink) -> int:
         if code == 0 and not args.no_figures:
             print("figures: " + ", ".join(next(iter(summaries.values()))["figures"]))
     return code
+
+
+def _simulate_interrupted(sink, recorders: list, out: Path, created: bool) -> int:
+    """A Ctrl-C outside the integration (which stops by itself and reports): what the
+    recordings were handed is on disk before the one line."""
+    _ignore_sigint()
+    if sink is not None:
+        sink.end()
+    kept = [str(r.path) for r in recorders if r.kept]
+    saved = f"; kept {', '.join(kept)}" if kept else ""
+    print(f"posforce simulate: interrupted{saved}", file=sys.stderr)
+    _drop_if_empty(out, created)
+    return EXIT_INTERRUPTED
 
 
 def _simulate_case(args, scenario, case: str, path: Path, sink, recorders: list):
@@ -450,19 +464,6 @@ def cmd_cache(args) -> int:
     return 0
 
 
-def _interrupt(exc: BaseException) -> bool:
-    """Whether ``exc`` is a Ctrl-C: a KeyboardInterrupt, or the SystemError a compiled
-    (numba) function raises when the KeyboardInterrupt arrives while it runs."""
-    seen = 0
-    while exc is not None and seen < 8:
-        if isinstance(exc, KeyboardInterrupt):
-            return True
-        if not isinstance(exc, SystemError):
-            return False
-        exc, seen = exc.__cause__ or exc.__context__, seen + 1
-    return False
-
-
 def _ignore_sigint() -> None:
     """After a Ctrl-C: ignore a second one while the process reports it and exits, and
     make sure the exit status is 130.
@@ -500,21 +501,33 @@ def main(argv: list[str] | None = None) -> int:
         command = args.command
         return args.func(args)
     except PosforceError as exc:
+        if is_interrupt(exc):  # e.g. a scenario check interrupted while it ran
+            return _interrupted(command)
         if os.environ.get("POSFORCE_DEBUG"):
             raise
         kind = "error: " if exc.exit_code == EXIT_BAD_INPUT else ""
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"posforce {command}: {kind}{first}", file=sys.stderr)
         return exc.exit_code
-    except (KeyboardInterrupt, SystemError) as exc:
-        if not _interrupt(exc):
-            raise
-        _ignore_sigint()
-        print(f"posforce{' ' + command if command else ''}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt:
+        return _interrupted(command)
     except BrokenPipeError:  # e.g. `posforce inspect F --json | head`
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except Exception as exc:  # noqa: BLE001 -- re-raised unless a Ctrl-C
+        # a Ctrl-C that reached us as another exception: an extension interrupted while
+        # it initializes (ImportError: initialization failed), a compiled function's
+        # SystemError; anything else is a programming error and surfaces
+        if not is_interrupt(exc):
+            raise
+        return _interrupted(command)
+
+
+def _interrupted(command: str | None) -> int:
+    """The one line of a Ctrl-C outside a run, and its exit status."""
+    _ignore_sigint()
+    print(f"posforce{' ' + command if command else ''}: interrupted", file=sys.stderr)
+    return EXIT_INTERRUPTED
 
 
 def console() -> None:

@@ -36,7 +36,7 @@ from scipy import integrate
 from ..blocks.ports import as_matrix
 from ..blocks.position import lyapunov
 from ..errors import BudgetExceeded, IntegrationError
-from ..interrupts import hold_sigint, release_sigint
+from ..interrupts import hold_sigint, is_interrupt, release_sigint
 from . import engine_bdf, engine_rk45
 from .diagram import Diagram, build_diagram
 from .evaluate import CompiledDiagram
@@ -152,17 +152,6 @@ class Tracer:
             for m, value in enumerate(fn.drawing(q, p)):
                 points[n, m] = value
         return signals_from(ys, ix, V, points)
-
-
-def _is_interrupt(exc: BaseException | None) -> bool:
-    """A KeyboardInterrupt, possibly wrapped in the SystemError of a compiled function."""
-    for _ in range(8):
-        if exc is None or isinstance(exc, KeyboardInterrupt):
-            return exc is not None
-        if not isinstance(exc, SystemError):
-            return False
-        exc = exc.__cause__ or exc.__context__
-    return False
 
 
 def _notice(message: str) -> None:
@@ -453,7 +442,7 @@ def simulate(
         except SystemError as exc:
             # Ctrl-C while a compiled (numba) function runs surfaces as a SystemError whose
             # context is the KeyboardInterrupt
-            if not _is_interrupt(exc):
+            if not is_interrupt(exc):
                 raise
             status, message = "interrupted", "interrupted (Ctrl-C)"
         except BudgetExceeded as exc:
@@ -471,7 +460,7 @@ def simulate(
                 try:
                     flush()
                 except (KeyboardInterrupt, SystemError) as exc:  # Ctrl-C in the last flush
-                    if not _is_interrupt(exc):
+                    if not is_interrupt(exc):
                         raise
                     status, message = "interrupted", "interrupted (Ctrl-C)"
             if status != "completed":

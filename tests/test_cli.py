@@ -567,13 +567,3 @@ def test_verify_json_lists_the_paper_check(tmp_path):
     assert q11[0]["verdict"] == "differs"
     assert q11[0]["printed"] == "m1 + m2" and q11[0]["derived"] == "m1 + m2 + mc"
     assert q11[0]["correction"]
-
-
-def test_a_ctrl_c_inside_compiled_code_counts_as_an_interrupt():
-    from posforce.cli import _interrupt
-
-    wrapped = SystemError("CPUDispatcher(<function trace>) returned a result with an "
-                          "exception set")
-    wrapped.__context__ = KeyboardInterrupt()
-    assert _interrupt(KeyboardInterrupt()) and _interrupt(wrapped)
-    assert not _interrupt(SystemError("a real one")) and not _interrupt(ValueError())
