@@ -57,24 +57,67 @@ def _z_m1_pinv(M1: np.ndarray, Jw: np.ndarray, JwT: np.ndarray, out: np.ndarray)
 
 
 @njit(cache=True, _nrt=False)
+def _singular(A: np.ndarray, U: np.ndarray) -> bool:
+    """Whether Gaussian elimination with partial pivoting of the square A meets an exactly
+    zero pivot: the one case in which :func:`~posforce.blocks.linalg.solve_matrix`
+    (the same elimination, the same pivots) raises ``LinAlgError``.  ``U`` (n x n) is
+    the work matrix A is copied into."""
+    n = A.shape[0]
+    for i in range(n):
+        for j in range(n):
+            U[i, j] = A[i, j]
+    for c in range(n):
+        piv = c
+        big = abs(U[c, c])
+        for r in range(c + 1, n):
+            if abs(U[r, c]) > big:
+                big = abs(U[r, c])
+                piv = r
+        if big == 0.0:
+            return True
+        if piv != c:
+            for j in range(n):
+                U[c, j], U[piv, j] = U[piv, j], U[c, j]
+        inv = 1.0 / U[c, c]
+        for r in range(c + 1, n):
+            f = U[r, c] * inv
+            if f != 0.0:
+                for j in range(c + 1, n):
+                    U[r, j] -= f * U[c, j]
+    return False
+
+
+@njit(cache=True, _nrt=False)
 def z_m1(M1: np.ndarray, Jw: np.ndarray, out: np.ndarray,
          work: tuple) -> None:
     """Z M1 = (J_w M1^-1 J_w^T)^-1 J_w, with Z of (23) the inertia-weighted inverse of J_w^T.
 
     A singular controller model (an estimate a_hat = 0, say) falls back to
-    pseudo-inverses.  ``work`` is :func:`z_m1_work`.
+    pseudo-inverses: only where the elimination of M1 or of J_w M1^-1 J_w^T meets a
+    zero pivot (:func:`_singular`, checked before each solve), so that any other error
+    (a shape that does not match, a wrong work array) surfaces.  ``work`` is
+    :func:`z_m1_work`.
     """
     k, n = Jw.shape
     JwT, X, S, Un, Uk = work
+    if (M1.shape[0] != n or M1.shape[1] != n or out.shape[0] != k or out.shape[1] != n
+            or JwT.shape[0] != n or JwT.shape[1] != k or X.shape[0] != n or X.shape[1] != k
+            or S.shape[0] != k or S.shape[1] != k or Un.shape[0] != n or Un.shape[1] != n
+            or Uk.shape[0] != k or Uk.shape[1] != k):
+        raise ValueError("z_m1: M1 (n x n), J_w (k x n), out (k x n) and the work arrays "
+                         "of z_m1_work(k, n) must match")
     for i in range(k):
         for j in range(n):
             JwT[j, i] = Jw[i, j]
-    try:
-        solve_matrix(M1, JwT, X, Un)
-        matmat(Jw, X, S)
-        solve_matrix(S, Jw, out, Uk)
-    except Exception:  # numba catches only Exception: here np.linalg.LinAlgError
+    if _singular(M1, Un):
         _z_m1_pinv(M1, Jw, JwT, out)
+        return
+    solve_matrix(M1, JwT, X, Un)
+    matmat(Jw, X, S)
+    if _singular(S, Uk):
+        _z_m1_pinv(M1, Jw, JwT, out)
+        return
+    solve_matrix(S, Jw, out, Uk)
 
 
 def z_m1_of(M1: np.ndarray, Jw: np.ndarray) -> np.ndarray:

@@ -147,3 +147,40 @@ def test_the_adaptive_force_controller_uses_the_estimate_in_Z_M1(hand, model, po
 def test_a_force_controller_built_on_a_wrong_model_is_caught(hand, model, point, wrong):
     u_f = run(model.with_params(**wrong), point, "exact")
     assert not agree(u_f, exact_26(hand, point, u_f))
+
+
+# ------------------------------------------------------------------ z_m1's fallback (issue 19)
+def _z_m1_by_hand(M1, Jw):
+    return np.linalg.solve(Jw @ np.linalg.solve(M1, Jw.T), Jw)
+
+
+def test_z_m1_is_the_weighted_inverse_and_falls_back_only_on_a_singular_model(hand, point):
+    from posforce.blocks.force import z_m1_of
+
+    q = point["q"]
+    M1, Jw = hand.linearized(q, point["dw"], TRUE)[0], hand.Jw(q, TRUE)
+    assert agree(z_m1_of(M1, Jw), _z_m1_by_hand(M1, Jw))
+    # a singular controller model (b = 0 and a = 0: link 2 without inertia) takes the
+    # pseudo-inverse fallback, (J_w M1^+ J_w^T)^+ J_w
+    M1s = M1.copy()
+    M1s[3, :] = 0.0
+    M1s[:, 3] = 0.0
+    want = np.linalg.pinv(Jw @ np.linalg.pinv(M1s) @ Jw.T) @ Jw
+    assert agree(z_m1_of(M1s, Jw), want)
+
+
+def test_a_shape_error_in_z_m1_surfaces_instead_of_taking_the_fallback(hand, point):
+    # work arrays for two constraints handed to a one-constraint J_w: a programming
+    # error.  Before issue 19 the 'except Exception' around the solves sent it to the
+    # pseudo-inverse fallback, which returned a plausible Z M1.
+    from posforce.blocks.force import z_m1, z_m1_work
+
+    q = point["q"]
+    M1, Jw = hand.linearized(q, point["dw"], TRUE)[0], hand.Jw(q, TRUE)
+    JwT, X, _, Un, Uk = z_m1_work(1)
+    wrong = (JwT, X, np.zeros((2, 2)), Un, Uk)
+    out = np.zeros((1, 4))
+    with pytest.raises(ValueError, match="z_m1"):
+        z_m1(M1, Jw, out, wrong)
+    with pytest.raises(ValueError, match="z_m1"):
+        z_m1(M1[:3, :3].copy(), Jw, out, z_m1_work(1))
