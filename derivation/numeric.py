@@ -41,12 +41,14 @@ def generated_module(inputs: ModelInputs | None = None) -> ModuleType:
         return _MODULES[key]
     path = codegen.cache_dir() / f"model_{key}.py"
     if not path.exists():
+        from ..progress import phase
         from .bundles import bundles
         from .model import SymbolicModel
 
-        model = SymbolicModel(inputs, compact=True)
-        source = codegen.generate_source(bundles(model), header=repr(inputs.as_dict()))
-        cache.write_generated(path, source)
+        with phase("deriving the model and generating its code (SymPy; cached afterwards)"):
+            model = SymbolicModel(inputs, compact=True)
+            source = codegen.generate_source(bundles(model), header=repr(inputs.as_dict()))
+            cache.write_generated(path, source)
     module = cache.load_generated(path)
     module.INPUTS = inputs
     _MODULES[key] = module

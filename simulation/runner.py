@@ -37,6 +37,7 @@ from ..blocks.ports import as_matrix
 from ..blocks.position import lyapunov
 from ..errors import BudgetExceeded, IntegrationError
 from ..interrupts import hold_sigint, is_interrupt, release_sigint
+from ..progress import phase
 from . import engine_bdf, engine_rk45
 from .diagram import Diagram, build_diagram
 from .evaluate import CompiledDiagram
@@ -351,7 +352,8 @@ def simulate(
     diagram = diagram or build_diagram(scenario, case, force_loop=force_loop)
     compiled = CompiledDiagram(diagram.system)
     wall0 = time.perf_counter()
-    eng = _engine_for(diagram, compiled, engine or getattr(scenario, "engine", "compiled"))
+    with phase(f"{case}: building the engine"):
+        eng = _engine_for(diagram, compiled, engine or getattr(scenario, "engine", "compiled"))
     tracer = eng.trace if eng is not None else Tracer(diagram, compiled)
     method = resolve_method(scenario.method, case, eng is not None,
                             force_loop or scenario.force_loop)
@@ -404,19 +406,23 @@ def simulate(
     held = None
     try:
         try:
-            t0 = time.perf_counter()
-            if eng is not None:  # compile, or load from numba's cache, before the clock runs
-                if method not in COMPILED:  # scipy's solver calls the engine's rhs
-                    eng.rhs(0.0, diagram.x0)
-                eng.trace(np.zeros(1), diagram.x0[None, :])
-                eng.nfev = 0
-            compile_s = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            stepper = _Stepper(owner, eng, scenario, diagram.x0, grid, method)
-            integration_s += time.perf_counter() - t0
-            t0 = time.perf_counter()
-            stepper.load()
-            compile_s += time.perf_counter() - t0
+            # compile, or load from numba's cache, before the clock runs (a line on a
+            # terminal if it takes longer than a second: the first run of a structure)
+            with phase(f"{case}: compiling (or loading) the engine (numba: compiled once per "
+                       "diagram structure)"):
+                t0 = time.perf_counter()
+                if eng is not None:
+                    if method not in COMPILED:  # scipy's solver calls the engine's rhs
+                        eng.rhs(0.0, diagram.x0)
+                    eng.trace(np.zeros(1), diagram.x0[None, :])
+                    eng.nfev = 0
+                compile_s = time.perf_counter() - t0
+                t0 = time.perf_counter()
+                stepper = _Stepper(owner, eng, scenario, diagram.x0, grid, method)
+                integration_s += time.perf_counter() - t0
+                t0 = time.perf_counter()
+                stepper.load()
+                compile_s += time.perf_counter() - t0
             seg = 0
             while not stepper.done:
                 t0 = time.perf_counter()
