@@ -82,7 +82,8 @@ def cache_entries(directory: Path | None = None) -> list[tuple[Path, list[Path],
 
 def cache_bound() -> float:
     """The cache's bound in bytes: ``$POSFORCE_CACHE_MAX_MB``, else :data:`CACHE_MAX_MB`
-    (ScenarioError naming the variable and value if it is not a positive number)."""
+    (UsageError naming the variable and value if it is not a positive number: the
+    environment is the command's input, not a scenario)."""
     value = os.environ.get("POSFORCE_CACHE_MAX_MB")
     if value is None:
         return CACHE_MAX_MB * 1e6
@@ -91,9 +92,9 @@ def cache_bound() -> float:
     except ValueError:
         mb = math.nan
     if not mb > 0:
-        from ..errors import ScenarioError
+        from ..errors import UsageError
 
-        raise ScenarioError(f"POSFORCE_CACHE_MAX_MB = {value!r}: must be a positive number")
+        raise UsageError(f"POSFORCE_CACHE_MAX_MB = {value!r}: must be a positive number")
     return mb * 1e6
 
 

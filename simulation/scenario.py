@@ -693,7 +693,9 @@ def _check_unknowns(s: Scenario, reader: _Reader) -> None:
         numeric_model(s.params, inputs=ModelInputs(constraint=s.constraint,
                                                    constrained=s.constrained,
                                                    unknowns=s.unknowns))
-    except Exception as exc:  # NotLinearError, a zero regressor, a failed derivation
+    except ValueError as exc:  # NotLinearError, a zero regressor, the derivation's checks
+        # (ModelError and the derivation's ValueErrors); anything else is a programming
+        # error and surfaces
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise reader.fail(f"{where}: {first}") from None
 
@@ -728,9 +730,8 @@ def _check_reachable_with(s: Scenario, reader: _Reader, where: str, start: np.nd
             raise reader.fail(f"{where}: {message[len('constraint:'):].strip()}") from None
         raise reader.fail(f"{where}: cannot derive the model ({type(exc).__name__}: "
                           f"{message})") from None
-    except Exception as exc:  # the derivation of an unusual constraint failed
-        raise reader.fail(f"{where}: cannot derive the model ({type(exc).__name__}: "
-                          f"{exc})") from None
+    # (only ValueError: ModelError and the derivation's checks of its inputs; anything
+    # else is a programming error and surfaces as a traceback)
     smallest = float(np.min(np.linalg.svd(dphi, compute_uv=False)))
     if smallest < 1e-4:
         vals = ", ".join(f"{n}={values[n]:g}" for n in ("l1", "l2"))

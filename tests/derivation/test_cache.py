@@ -107,3 +107,15 @@ def test_a_bad_cache_bound_is_one_line_and_exit_2(tmp_path, value):
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "POSFORCE_CACHE_MAX_MB" in lines[0] and repr(value) in lines[0]
+
+
+def test_a_bad_cache_bound_is_a_usage_error_not_a_scenario_error(monkeypatch):
+    # the environment is the command's input: a bad POSFORCE_CACHE_MAX_MB is not a bad
+    # scenario (issue 19)
+    from posforce.derivation.cache import cache_bound
+    from posforce.errors import ScenarioError, UsageError
+
+    monkeypatch.setenv("POSFORCE_CACHE_MAX_MB", "abc")
+    with pytest.raises(UsageError, match="POSFORCE_CACHE_MAX_MB = 'abc'") as info:
+        cache_bound()
+    assert not isinstance(info.value, ScenarioError)

@@ -370,3 +370,35 @@ def test_a_solver_number_changed_in_python_to_zero_or_less_is_refused(key, value
 
     with pytest.raises(ScenarioError, match=rf"\[simulation\] {key} = {value}: must be positive"):
         simulate(replace(paper_scenario(), **{"horizon": 0.1, key: value}), "nonadaptive")
+
+
+# ------------------------------------------------ what is a bad scenario (issue 19)
+@pytest.mark.parametrize("text, unknowns", [("", None),
+                                             ("[adaptation]\nunknowns = ['a']\n", ("a",))],
+                         ids=["reachability", "unknowns"])
+def test_a_programming_error_in_the_scenarios_checks_is_not_a_bad_scenario(monkeypatch, text,
+                                                                          unknowns):
+    # the two checks that derive the model catch the derivation's own errors (ModelError,
+    # its ValueErrors) as a bad scenario, and nothing else: a TypeError surfaces as it is
+    import posforce.derivation
+
+    real = posforce.derivation.numeric_model
+    calls = []
+
+    def broken(params, inputs):
+        if unknowns is None or tuple(inputs.unknowns) == unknowns:
+            calls.append(inputs)
+            raise TypeError("a programming error inside the derivation")
+        return real(params, inputs=inputs)
+
+    monkeypatch.setattr(posforce.derivation, "numeric_model", broken)
+    with pytest.raises(TypeError, match="a programming error"):
+        parse_scenario(text, "s.toml")
+    assert len(calls) == 1
+
+
+def test_the_derivations_own_errors_are_still_a_bad_scenario():
+    with pytest.raises(ScenarioError, match=r"\[adaptation\] unknowns = \['d'\]: .*not linear"):
+        parse_scenario("[adaptation]\nunknowns = ['d']", "d.toml")
+    with pytest.raises(ScenarioError, match=r"\[constraint\] phi = .*the arm cannot reach"):
+        parse_scenario("[params]\nl1 = 1.2", "l1.toml")
