@@ -173,7 +173,9 @@ class Recorder:
             # once they are consistent (a RecordingStream interrupted inside its
             # constructor has no ``inner`` and fails again when collected); what was set
             # up is then taken down and the file removed
-            with sigint_deferred():
+            # Rerun stores float32: a finite but absurd input (an amplitude of 1e300) is
+            # stored as inf, without a warning on the command's stderr
+            with sigint_deferred(), np.errstate(over="ignore", invalid="ignore"):
                 self._open(case, params, spawn, connect)
         except BaseException:
             self._discard()

@@ -235,6 +235,12 @@ class _Stepper:
             return int(self.state[2])
         return int(self.owner.nfev)
 
+    def reached(self) -> float:
+        """The time the integration has reached (also inside a chunk that failed)."""
+        if self.compiled_method is not None:
+            return float(self.state[0])
+        return float(self.solver.t)
+
     def load(self) -> None:
         """Load the compiled integrator from numba's cache (a first call, of no step, on
         copies of the integration's arrays), so that the integration's clock does not
@@ -454,6 +460,13 @@ def simulate(
         except BudgetExceeded as exc:
             status, message = "failed", (f"the integration stalled ({exc}): the closed loop "
                                          f"diverges or is too stiff for {method}")
+        except (ZeroDivisionError, OverflowError, FloatingPointError) as exc:
+            # arithmetic beyond floating point inside the run (a gain of 1e300, a mass of
+            # 1e-300, a state of 1e300): the closed loop diverged, at the time reached
+            reached = stepper.reached() if "stepper" in locals() else 0.0
+            status, message = "failed", (f"the state diverged at t = {reached:.4g} s "
+                                         f"({type(exc).__name__} in the integration: the "
+                                         "arithmetic left floating point)")
         except (IntegrationError, np.linalg.LinAlgError) as exc:
             # the run's own failures and a singular matrix at a diverging state; anything
             # else is a programming error and propagates

@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from posforce.recording.reader import check_recording, read_recording
 from posforce.recording.schema import static_metadata
@@ -57,3 +58,37 @@ def test_the_cli_reports_a_failed_run_in_one_line_with_exit_1(tmp_path):
     else:
         assert "recorded up to t = 0.00 s" in lines[0]
         assert read_recording(path)[0].size >= 1
+
+
+#: finite inputs whose arithmetic leaves floating point inside the run (issue 21): a
+#: ZeroDivisionError from the compiled integrator's first step had been a traceback,
+#: with a 1-sample recording whose status said "completed"
+OVERFLOWING = {
+    "Kp-1e300": ("nonadaptive", lambda s: setattr(s.gains, "Kp", 1e300 * np.eye(3))),
+    "amplitude-1e300": ("nonadaptive", lambda s: setattr(
+        s.reference, "amplitude", np.array([1e300, 1.5, -0.785]))),
+    "x-1e300": ("nonadaptive", lambda s: setattr(
+        s, "q0", np.array([1e300, 0.0, 0.0, 0.0, 0.0, 0.5, 0.5]))),
+    "lambda_d-1e300": ("nonadaptive", lambda s: setattr(s.gains, "lambda_d", np.array([1e300]))),
+    "m2-1e-300": ("nonadaptive", lambda s: s.params.update(m2=1e-300)),
+    "Gamma-1e300": ("adaptive", lambda s: setattr(s.gains, "Gamma", 1e300 * np.eye(1))),
+}
+
+
+@pytest.mark.parametrize("name", list(OVERFLOWING))
+def test_arithmetic_overflow_inside_a_run_is_a_diverged_run(tmp_path, name):
+    case, change = OVERFLOWING[name]
+    scenario = paper_scenario()
+    scenario.horizon = 0.5
+    change(scenario)
+    recorder = open_recording(tmp_path / f"{case}.rrd", case, static_metadata(scenario, case),
+                              notify=lambda m: None)
+    run = simulate(scenario, case, recorder=recorder, progress=False)  # no traceback
+    assert run.status == "failed"
+    assert "diverged at t = " in run.message and "\n" not in run.message, run.message
+    # nothing integrated is claimed as a good run: no file, or one that says it failed
+    if recorder.kept:
+        t, _, static = read_recording(recorder.path)
+        assert static["extra"]["status"] == "failed"
+    else:
+        assert not recorder.path.exists()
