@@ -9,8 +9,9 @@ Three checks evaluate the software's own objects instead (``numeric``: the
 :class:`~posforce.derivation.numeric.NumericModel` whose generated module the
 blocks run, default: the one generated for the model's inputs):
 :func:`check_Z_inverse` and :func:`check_Z_annihilates_tangent` take the Z M1 the
-force block computes (its generated ``force`` function and
-:func:`posforce.blocks.force.z_m1`), and :func:`check_generated_matches_symbolic`
+force block computes, by the very functions its compiled kernel calls (the
+generated ``fn.force_into`` and :func:`posforce.blocks.force.z_m1`, read from the
+kernel module: :func:`force_kernel_callees`), and :func:`check_generated_matches_symbolic`
 compares every generated function with the symbolic matrices at random points,
 which carries the identities proven symbolically over to the code that runs.
 
@@ -508,33 +509,44 @@ def _arrays(model, point: dict[sp.Symbol, float]) -> dict[str, np.ndarray]:
             for group, syms in _symbol_groups(model)}
 
 
-def _z_m1():
-    """The Z M1 of (23) the force block computes: :func:`posforce.blocks.force.z_m1`
-    (through :func:`~posforce.blocks.force.z_m1_of`, which looks it up at call time:
-    what the block reads)."""
-    from ..blocks import force as force_block
+def force_kernel_callees(numeric) -> tuple:
+    """(force_into, z_m1): the two functions the force block's compiled kernel
+    (``force_out`` of :func:`posforce.blocks.kernels.kernels`) calls to compute Z M1 of
+    (23) -- the generated model's ``fn.force_into`` and :func:`posforce.blocks.force.z_m1`
+    -- read from the kernel module's globals, the names the kernel's code resolves.
+    Looked up at each call, so a mutant installed there is what the checks meet."""
+    from ..blocks.kernels import kernels
 
-    return force_block.z_m1_of
+    kern = kernels(numeric)
+    return kern.fn.force_into, kern.z_m1
 
 
 def _force_block_z_m1(model, numeric, extra: Sequence[sp.MatrixBase], samples: int,
                       seed: int):
-    """At the sampled points: the force block's Z M1 (its generated ``force`` function
-    and :func:`~posforce.blocks.force.z_m1`) and the symbolic ``extra`` matrices.
+    """At the sampled points: the force block's Z M1 (computed by the functions its
+    compiled kernel calls, :func:`force_kernel_callees`) and the symbolic ``extra``
+    matrices.
 
     Returns (list of (Z M1, *extra values), error text or None).
     """
-    fn = _software(model, numeric).fn
-    z_m1 = _z_m1()
+    from ..blocks.force import z_m1_work
+
+    force_into, z_m1 = force_kernel_callees(_software(model, numeric))
+    k, nw = model.Jw.shape
     points = sample_points(model, samples, seed)
     values = evaluate(model, list(extra), samples, seed)
     out = []
     for point, ex in zip(points, values, strict=True):
         a = _arrays(model, point)
+        M1, Jw = np.zeros((nw, nw)), np.zeros((k, nw))
+        B1inv_JwT, w = np.zeros((nw, k)), np.zeros(nw)
+        ZM1 = np.zeros((k, nw))
         try:
-            M1, Jw = fn.force(a["q"], a["p"])[:2]
-            ZM1 = np.asarray(z_m1(M1, Jw), dtype=float)
-        except Exception as exc:  # noqa: BLE001 - whatever breaks it, the check fails
+            force_into(a["q"], a["p"], M1, Jw, B1inv_JwT, w)
+            z_m1(M1, Jw, ZM1, z_m1_work(k, nw))
+        except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+            # a numeric failure of the software's Z M1 fails the check; anything else
+            # (a TypeError of a broken call) is a programming error and surfaces
             first = (str(exc).splitlines() or [""])[0]
             return [], f"the force block's Z M1 cannot be evaluated: {type(exc).__name__}: {first}"
         out.append((ZM1, *ex))
@@ -545,8 +557,9 @@ def check_Z_inverse(model=None, samples: int = DEFAULT_SAMPLES, seed: int = 0,
                     numeric=None) -> CheckResult:
     """Z J_w^T = I, (23), for the Z M1 the force block computes.
 
-    Z M1 comes from the software's own path: the generated ``force`` function (M1,
-    J_w) and :func:`posforce.blocks.force.z_m1`.  Z = (Z M1) M1^-1 and J_w are then
+    Z M1 comes from the software's own path: the functions the force block's compiled
+    kernel calls (:func:`force_kernel_callees`: the generated ``fn.force_into`` for M1,
+    J_w and :func:`posforce.blocks.force.z_m1`).  Z = (Z M1) M1^-1 and J_w are then
     taken from the derivation (the symbolic M1, J_w), so a wrong M1 or J_w inside
     the force block's Z, or a wrong formula in ``z_m1``, makes the residual nonzero.
     """
@@ -564,7 +577,7 @@ def check_Z_inverse(model=None, samples: int = DEFAULT_SAMPLES, seed: int = 0,
         Z = np.linalg.solve(M1.T, ZM1.T).T  # (Z M1) M1^-1
         worst = max(worst, _max_abs(Z @ Jw.T - np.eye(k)))
     holds = bool(worst <= RTOL)
-    detail = ("Z M1 from the generated force function and blocks.force.z_m1, M1 and J_w "
+    detail = ("Z M1 from the force kernel's fn.force_into and blocks.force.z_m1, M1 and J_w "
               f"from the derivation; max |Z J_w^T - I| = {worst:.3g} over {samples} samples")
     return CheckResult(name, eq, holds, "numeric", worst, samples, detail)
 
@@ -593,7 +606,7 @@ def check_Z_annihilates_tangent(model=None, samples: int = DEFAULT_SAMPLES, seed
         worst_abs = max(worst_abs, r)
         worst_rel = max(worst_rel, r / max(1.0, _max_abs(ZM1) * _max_abs(L)))
     holds = bool(worst_rel <= RTOL)
-    detail = ("Z M1 from the generated force function and blocks.force.z_m1, L from the "
+    detail = ("Z M1 from the force kernel's fn.force_into and blocks.force.z_m1, L from the "
               f"derivation; max |Z M1 L| = {worst_abs:.3g}, relative {worst_rel:.3g} over "
               f"{samples} samples (does not see a wrong M1 inside Z: J_w L = 0 already "
               "annihilates any (J_w X J_w^T)^-1 J_w)")
@@ -604,63 +617,93 @@ def _bundle_arguments(args, a: dict[str, np.ndarray]) -> list[np.ndarray]:
     return [a[name] for name, _ in args]
 
 
+def kernel_into_functions(numeric) -> list[str]:
+    """The ``_into`` variants of the generated model the blocks' compiled kernels call
+    (the names ``fn.<bundle>_into`` in the code of every model kernel,
+    :data:`posforce.blocks.kernels._TEMPLATES`)."""
+    from ..blocks import kernels as kernels_module
+    from ..derivation.codegen import INTO_SUFFIX
+
+    kernels_module.kernel_source(numeric)  # the blocks register their kernels on import
+    jit = numeric.jit
+    names = {n for f in kernels_module._TEMPLATES for n in f.__code__.co_names
+             if n.endswith(INTO_SUFFIX) and hasattr(jit, n)}
+    return sorted(names)
+
+
 def check_generated_matches_symbolic(model=None, samples: int = DEFAULT_SAMPLES // 4,
                                      seed: int = 0, numeric=None) -> CheckResult:
     """Every generated numeric function equals the symbolic matrices it stands for.
 
-    The functions the plant, the controllers and the reference run (the generated
-    module of ``numeric``, default: the one generated for ``model``'s inputs) are
-    called at random points and compared, output by output, with the matrices of
-    :func:`posforce.derivation.bundles.bundles` of ``model`` evaluated by
-    ``sympy.lambdify``.  This carries the identities proven on the symbolic model
-    over to the code that runs (a stale cache, a codegen slip, a tampered file).
+    The generated functions (the module of ``numeric``, default: the one generated for
+    ``model``'s inputs) are called at random points and compared, output by output,
+    with the matrices of :func:`posforce.derivation.bundles.bundles` of ``model``
+    evaluated by ``sympy.lambdify``: the list-returning ``fn.<bundle>`` (the Python
+    API, the verification) and the numba-compiled ``<bundle>_into`` that the blocks'
+    compiled kernels call (:func:`kernel_into_functions`, from ``numeric.jit``, looked
+    up at call time).  This carries the identities proven on the symbolic model over
+    to the code that runs (a stale cache, a codegen slip, a tampered file).
     """
     from ..derivation.bundles import bundles
+    from ..derivation.codegen import INTO_SUFFIX
 
     M = _model(model)
-    fn = _software(M, numeric).fn
+    software = _software(M, numeric)
+    fn, jit = software.fn, software.jit
+    into = set(kernel_into_functions(software))
     spec = bundles(M)
     points = sample_points(M, samples, seed)
     worst_rel, worst_abs, where = 0.0, 0.0, ""
     n_outputs = 0
+    name = "generated functions = symbolic matrices"
+
+    def failed(text: str) -> CheckResult:
+        return CheckResult(name, "(1)-(48)", False, "numeric", float("inf"), samples, text)
+
     for bname, (args, outputs) in spec.items():
         syms = [s for _, ss in args for s in ss]
         mats = [sp.Matrix(o[1]) for o in outputs]
         f_sym = sp.lambdify(syms, mats, modules="numpy", cse=True)
-        f_gen = getattr(fn, bname)
+        variants = [(bname, getattr(fn, bname), False)]
+        if bname + INTO_SUFFIX in into:
+            variants.append((f"jit.{bname}{INTO_SUFFIX}", getattr(jit, bname + INTO_SUFFIX),
+                             True))
         n_outputs += len(outputs)
         for point in points:
             a = _arrays(M, point)
             vec = _bundle_arguments(args, a)
             flat = [float(x) for v in vec for x in v]
-            try:
-                got = f_gen(*vec)
-            except Exception as exc:  # noqa: BLE001 - a broken generated function fails
-                return CheckResult("generated functions = symbolic matrices", "(1)-(48)",
-                                   False, "numeric", float("inf"), samples,
-                                   f"{bname}: {type(exc).__name__}: {exc}")
             want = f_sym(*flat)
-            for (oname, *_), g, w, m in zip(outputs, got, want, mats, strict=True):
-                w = np.asarray(w, dtype=float).reshape(m.shape)
-                g = np.asarray(g, dtype=float)
-                if g.size != w.size:
-                    return CheckResult(
-                        "generated functions = symbolic matrices", "(1)-(48)", False,
-                        "numeric", float("inf"), samples,
-                        f"{bname}.{oname}: shape {g.shape}, symbolic {m.shape}")
-                err = _max_abs(g.reshape(w.shape) - w)
-                rel = err / max(1.0, _max_abs(w))
-                if not np.isfinite(rel):
-                    rel = np.inf
-                if rel > worst_rel:
-                    worst_rel, worst_abs, where = rel, err, f"{bname}.{oname}"
+            for label, f_gen, writes in variants:
+                try:
+                    if writes:
+                        got = [np.zeros(m.shape[0]) if m.shape[1] == 1 and len(o) < 3
+                               else np.zeros(m.shape) for o, m in zip(outputs, mats,
+                                                                      strict=True)]
+                        f_gen(*vec, *got)
+                    else:
+                        got = f_gen(*vec)
+                except (ArithmeticError, ValueError, TypeError) as exc:
+                    return failed(f"{label}: {type(exc).__name__}: {exc}")
+                for (oname, *_), g, w, m in zip(outputs, got, want, mats, strict=True):
+                    w = np.asarray(w, dtype=float).reshape(m.shape)
+                    g = np.asarray(g, dtype=float)
+                    if g.size != w.size:
+                        return failed(f"{label}.{oname}: shape {g.shape}, symbolic {m.shape}")
+                    err = _max_abs(g.reshape(w.shape) - w)
+                    rel = err / max(1.0, _max_abs(w))
+                    if not np.isfinite(rel):
+                        rel = np.inf
+                    if rel > worst_rel:
+                        worst_rel, worst_abs, where = rel, err, f"{label}.{oname}"
     holds = bool(worst_rel <= RTOL)
-    detail = (f"{n_outputs} outputs of {len(spec)} generated functions at {samples} random "
-              f"points: max |generated - symbolic| relative {worst_rel:.3g}"
+    detail = (f"{n_outputs} outputs of {len(spec)} generated functions and of the "
+              f"{len(into)} compiled _into variants the kernels call ({', '.join(sorted(into))})"
+              f" at {samples} random points: max |generated - symbolic| relative "
+              f"{worst_rel:.3g}"
               + (f" (at {where}, absolute {worst_abs:.3g})" if where else "")
               + f", tolerance {RTOL:g}")
-    return CheckResult("generated functions = symbolic matrices", "(1)-(48)", holds,
-                       "numeric", worst_abs, samples, detail)
+    return CheckResult(name, "(1)-(48)", holds, "numeric", worst_abs, samples, detail)
 
 
 def check_regressor(model=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> CheckResult:

@@ -24,12 +24,24 @@ def with_wrong_M1(force, M1_wrong):
     return mutant
 
 
-def with_transposed_Jw(force):
-    """The generated ``force(q, p)`` returning J_w^T where J_w belongs."""
+def into_with_wrong_M1(force_into, M1_wrong):
+    """The generated ``force_into(q, p, M1, Jw, B1inv_JwT, w)`` (what the force block's
+    kernel calls) writing ``M1_wrong(M1)`` into M1."""
 
-    def mutant(q, p):
-        M1, Jw, B1inv_JwT, w = force(q, p)
-        return M1, Jw.T, B1inv_JwT, w
+    def mutant(q, p, M1, Jw, B1inv_JwT, w):
+        force_into(q, p, M1, Jw, B1inv_JwT, w)
+        M1[:, :] = M1_wrong(M1.copy())
+
+    return mutant
+
+
+def into_with_reversed_Jw(force_into):
+    """The generated ``force_into`` writing J_w with its columns in reverse order (the
+    constraint's gradient put on the wrong coordinates)."""
+
+    def mutant(q, p, M1, Jw, B1inv_JwT, w):
+        force_into(q, p, M1, Jw, B1inv_JwT, w)
+        Jw[:, :] = Jw[:, ::-1].copy()
 
     return mutant
 
