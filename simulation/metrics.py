@@ -27,24 +27,70 @@ SIGNALS: dict[str, tuple[str, str]] = {
 }
 
 
+#: the actuators of the torque u, in its order (the columns of ``peak_abs_torque_each``)
+ACTUATORS: tuple[str, ...] = ("tau_l", "tau_r", "tau_1", "tau_2")
+
+
+def peak_abs(t: np.ndarray, values: np.ndarray, dense_t: np.ndarray | None = None,
+             dense_values: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The peak of |values| per column and the time it is reached, over all samples.
+
+    ``values`` (N, k) at the times ``t`` (N,) and, given, ``dense_values`` (M, k) at
+    ``dense_t`` (M,) (the accepted steps and their midpoints, ``RunResult.dense``).
+    Returns ``(peaks, times)``, each (k,); the first time of a peak reached twice.
+    A peak is the largest sample: the largest value the run computed, not an
+    extrapolation between samples.
+    """
+    t = np.asarray(t, dtype=float)
+    v = np.asarray(values, dtype=float)
+    v = v[:, None] if v.ndim == 1 else v
+    if dense_values is not None:
+        if dense_t is None:
+            raise ValueError("peak_abs: dense_values without their times dense_t")
+        dt = np.asarray(dense_t, dtype=float)
+        dv = np.asarray(dense_values, dtype=float)
+        dv = dv[:, None] if dv.ndim == 1 else dv
+        t, v = np.concatenate((t, dt)), np.concatenate((v, dv))
+    if not t.size:
+        return np.zeros(v.shape[1]), np.zeros(v.shape[1])
+    a = np.abs(v)
+    # the earliest sample of each column's peak (grid and dense interleaved in time)
+    order = np.argsort(t, kind="stable")
+    k = order[np.argmax(a[order], axis=0)]
+    columns = np.arange(a.shape[1])
+    return a[k, columns], t[k]
+
+
 def summarize(t: np.ndarray, signals: dict[str, np.ndarray], extra: dict | None = None,
-              dense: dict[str, np.ndarray] | None = None) -> dict:
-    """Final and peak values of the errors, constraint and estimates.
+              dense: dict[str, np.ndarray] | None = None,
+              dense_t: np.ndarray | None = None) -> dict:
+    """Final and peak values of the errors, constraint, torques and estimates.
 
     Peaks are taken over the whole run, like the paper's figures: over the output
     grid and, given ``dense`` (the same signals at every accepted solver step and
-    the solver's dense output between, see ``RunResult.dense``), over those too,
-    so a peak between two output points is not missed.  The final ``e_lambda`` is
-    signed.  ``extra`` (wall time, right-hand-side evaluations, ...) is appended as
-    given.
+    the solver's dense output at its midpoint, at the times ``dense_t``, see
+    ``RunResult.dense``), over those too, so a peak between two output points is not
+    missed; ``peak_dense_samples`` counts them (0: the peaks are the grid's alone).  The
+    torque's peak is reported over all four actuators (``peak_abs_torque``, at
+    ``peak_abs_torque_t``) and per actuator (``peak_abs_torque_each``, at
+    ``peak_abs_torque_each_t``, in the order of :data:`ACTUATORS`), the force
+    controller's output likewise (``peak_abs_u_f``, ``peak_abs_u_f_t``).  The final
+    ``e_lambda`` is signed.  ``extra`` (wall time, right-hand-side evaluations, ...)
+    is appended as given.
     """
     t = np.asarray(t, dtype=float)
+    dense = dense or {}
+    if dense and dense_t is None:
+        raise ValueError("summarize: dense signals without their times dense_t")
+    dense_t = np.asarray(dense_t if dense_t is not None else np.zeros(0), dtype=float)
 
-    def peak(name: str, column: int | None = None) -> float:
-        parts = [signals[name]] + ([dense[name]] if dense and name in dense else [])
-        values = np.concatenate([np.asarray(v, dtype=float) for v in parts])
-        values = values if column is None else values[:, column]
-        return float(np.max(np.abs(values))) if values.size else 0.0
+    def peaks(name: str) -> tuple[np.ndarray, np.ndarray]:
+        if name in dense:
+            return peak_abs(t, signals[name], dense_t, dense[name])
+        return peak_abs(t, signals[name])
+
+    def peak(name: str, column: int) -> float:
+        return float(peaks(name)[0][column])
 
     e = np.asarray(signals["e"], dtype=float)
     el = np.asarray(signals["e_lambda"], dtype=float)[:, 0]
@@ -52,6 +98,7 @@ def summarize(t: np.ndarray, signals: dict[str, np.ndarray], extra: dict | None 
     out: dict = {
         "t_end": float(t[-1]) if t.size else 0.0,
         "samples": int(t.size),
+        "peak_dense_samples": int(dense_t.size) if dense else 0,
     }
     for i in range(e.shape[1]):
         out[f"final_abs_e{i + 1}"] = float(abs(e[-1, i]))
@@ -60,11 +107,23 @@ def summarize(t: np.ndarray, signals: dict[str, np.ndarray], extra: dict | None 
     out["peak_abs_e_lambda"] = peak("e_lambda", 0)
     out["final_abs_phi"] = float(abs(phi[-1]))
     out["peak_abs_phi"] = peak("phi", 0)
+    if "u" in signals:
+        values, times = peaks("u")
+        k = int(np.argmax(values))
+        out["peak_abs_torque"] = float(values[k])
+        out["peak_abs_torque_t"] = float(times[k])
+        out["peak_abs_torque_each"] = [float(v) for v in values]
+        out["peak_abs_torque_each_t"] = [float(v) for v in times]
+    if "u_f" in signals:
+        values, times = peaks("u_f")
+        k = int(np.argmax(values))
+        out["peak_abs_u_f"] = float(values[k])
+        out["peak_abs_u_f_t"] = float(times[k])
     if "a_hat" in signals and np.asarray(signals["a_hat"]).size:
         ah = np.asarray(signals["a_hat"], dtype=float)
         out["final_a_hat"] = [float(v) for v in ah[-1]]
         both = np.concatenate([ah] + ([np.asarray(dense["a_hat"], float)]
-                                      if dense and "a_hat" in dense else []))
+                                      if "a_hat" in dense else []))
         out["min_a_hat"] = [float(v) for v in both.min(axis=0)]
         out["max_a_hat"] = [float(v) for v in both.max(axis=0)]
         out["peak_abs_a_hat"] = [float(v) for v in np.abs(both).max(axis=0)]

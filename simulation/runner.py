@@ -525,7 +525,7 @@ def simulate(
         summary = dict(extra)
         try:
             if t.size:
-                summary = summarize(t, signals, extra, dense=dense)
+                summary = summarize(t, signals, extra, dense=dense, dense_t=d_t)
         finally:  # the recording gets its end-of-run data even if Ctrl-C lands here
             if recorder is not None:
                 recorder.finish(summary)

@@ -1,8 +1,10 @@
 """The metrics of one sweep point, computed from its run (``RunResult``).
 
-Peaks and finals come from the run's summary where it has them (the runner's own
-values), otherwise from the sampled signals.  "Steady" is the last
-``steady_window`` seconds of the run (at most its second half).  Names:
+Peaks come from the run's summary, which takes them over the whole transient (the
+output grid, every accepted solver step and the dense output at its midpoint, see
+:func:`posforce.simulation.metrics.summarize`), never from the output grid alone: a
+run whose summary has no such peak raises :class:`DensePeakMissing`.  "Steady" is
+the last ``steady_window`` seconds of the run (at most its second half).  Names:
 
 =========================  =====================================================
 ``final_abs_e1..3``        |e_i| at the end of the run [m, rad]
@@ -10,6 +12,7 @@ values), otherwise from the sampled signals.  "Steady" is the last
 ``steady_mean_e_lambda``   mean of e_lambda = lambda_h - lambda_d over the steady window [N]
 ``peak_abs_e_lambda``      max |e_lambda| [N]
 ``peak_abs_torque``        max |u| over all four torques [N m]
+``peak_abs_u_f``           max |u_f|, the force controller's output of (26) [N]
 ``final_a_hat``            a_hat at the end, one column ``final_<name>_hat`` per unknown
 ``a_hat_settle_time``      the time from which a_hat stays within 1 % of the plant's true
                            value, ``settle_<name>_hat`` [s] (NaN: not by the end)
@@ -33,7 +36,7 @@ METRICS: tuple[str, ...] = (
     "final_abs_e1", "final_abs_e2", "final_abs_e3",
     "peak_abs_e1", "peak_abs_e2", "peak_abs_e3",
     "steady_mean_e_lambda", "peak_abs_e_lambda", "peak_abs_torque",
-    "final_a_hat", "a_hat_settle_time", "predicted_e_lambda",
+    "peak_abs_u_f", "final_a_hat", "a_hat_settle_time", "predicted_e_lambda",
     "rhs_evaluations", "wall_s",
 )
 #: computed only when a sweep file asks for them
@@ -95,33 +98,60 @@ def predicted_force_error(run, scenario, window: float) -> float:
     return float(np.mean(lam0)) / (1.0 + Kf)
 
 
-def _summary_or(summary: dict, key: str, fallback) -> float:
+class DensePeakMissing(RuntimeError):
+    """A metric needs a peak over the whole transient and the run's summary has none.
+
+    Not a :class:`~posforce.errors.PosforceError`: a completed run always has its dense
+    peaks, so this is an error in the code (a summary made without ``dense``), never
+    replaced by the output grid's value.
+    """
+
+
+#: the metrics that are peaks over the whole transient, read from the run's summary
+DENSE_PEAKS: tuple[str, ...] = ("peak_abs_e1", "peak_abs_e2", "peak_abs_e3",
+                                "peak_abs_e_lambda", "peak_abs_torque", "peak_abs_u_f")
+
+
+def dense_peak(summary: dict, key: str) -> float:
+    """The peak ``key`` of a run's summary, taken over its dense output as well.
+
+    Raises
+    ------
+    DensePeakMissing
+        when the summary has no such peak, or took its peaks over the grid alone
+        (``peak_dense_samples`` missing or 0).
+    """
+    samples = summary.get("peak_dense_samples")
+    if not samples:
+        raise DensePeakMissing(f"{key}: the run's summary has no peaks over its solver "
+                               f"steps (peak_dense_samples = {samples!r}); the output "
+                               "grid's would miss the transient")
     value = summary.get(key)
-    if isinstance(value, int | float) and not isinstance(value, bool):
-        return float(value)
-    return float(fallback())
+    if not isinstance(value, int | float) or isinstance(value, bool):
+        raise DensePeakMissing(f"{key}: not in the run's summary (got {value!r})")
+    return float(value)
 
 
 def measure(run, scenario, metrics, window: float) -> dict:
-    """The metrics (columns, see the module docstring) of one completed run."""
+    """The metrics (columns, see the module docstring) of one completed run.
+
+    Raises
+    ------
+    DensePeakMissing
+        when the run's summary lacks a peak over the whole transient.
+    """
     t = np.asarray(run.t, float)
     s = run.signals
     summary = run.summary or {}
     e = np.asarray(s["e"], float)
     el = np.asarray(s["e_lambda"], float)[:, 0]
-    u = np.asarray(s["u"], float)
     mask = steady_mask(t, window)
     out: dict = {}
     for i in range(3):
-        out[f"final_abs_e{i + 1}"] = _summary_or(summary, f"final_abs_e{i + 1}",
-                                                 lambda i=i: abs(e[-1, i]))
-        out[f"peak_abs_e{i + 1}"] = _summary_or(summary, f"peak_abs_e{i + 1}",
-                                                lambda i=i: np.max(np.abs(e[:, i])))
+        out[f"final_abs_e{i + 1}"] = float(abs(e[-1, i]))
+    for key in DENSE_PEAKS:
+        out[key] = dense_peak(summary, key)
     out["steady_mean_e_lambda"] = float(np.mean(el[mask]))
-    out["peak_abs_e_lambda"] = _summary_or(summary, "peak_abs_e_lambda",
-                                           lambda: np.max(np.abs(el)))
-    out["peak_abs_torque"] = _summary_or(summary, "peak_abs_torque",
-                                         lambda: np.max(np.abs(u)))
     a_hat = np.asarray(s.get("a_hat", np.zeros((t.size, 0))), float)
     for j, name in enumerate(run.unknowns):
         has = a_hat.ndim == 2 and a_hat.shape[1] > j
@@ -133,5 +163,6 @@ def measure(run, scenario, metrics, window: float) -> dict:
     return out
 
 
-__all__ = ["METRICS", "OPTIONAL_METRICS", "SETTLE_FRACTION", "STANDARD_METRICS", "measure",
-           "metric_columns", "predicted_force_error", "settle_time", "steady_mask"]
+__all__ = ["DENSE_PEAKS", "METRICS", "OPTIONAL_METRICS", "SETTLE_FRACTION", "STANDARD_METRICS",
+           "DensePeakMissing", "dense_peak", "measure", "metric_columns",
+           "predicted_force_error", "settle_time", "steady_mask"]

@@ -34,6 +34,7 @@ METRIC_LABELS = {
     "steady_mean_e_lambda": "steady mean e_lambda [N]",
     "predicted_e_lambda": "prediction lambda_0 / (1 + K_f) [N]",
     "peak_abs_e_lambda": "peak |e_lambda| [N]", "peak_abs_torque": "peak |torque| [N m]",
+    "peak_abs_u_f": "peak |u_f| [N]",
     "rhs_evaluations": "RHS evaluations", "wall_s": "wall time [s]",
 }
 

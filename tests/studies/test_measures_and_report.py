@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -9,10 +10,17 @@ import pyarrow.parquet as pq
 import pytest
 
 from posforce.cli import main
+from posforce.simulation.metrics import summarize
 from posforce.simulation.runner import simulate
 from posforce.simulation.scenario import parse_scenario
 from posforce.studies.execution import options_for, prepare, run_serially
-from posforce.studies.measures import measure, settle_time, steady_mask
+from posforce.studies.measures import (
+    DENSE_PEAKS,
+    DensePeakMissing,
+    measure,
+    settle_time,
+    steady_mask,
+)
 from posforce.studies.sweepfile import parse_sweep
 
 
@@ -38,7 +46,40 @@ def test_the_steady_force_error_equals_the_prediction_lambda0_over_1_plus_Kf():
     assert m["predicted_e_lambda"] == pytest.approx(m["steady_mean_e_lambda"], rel=1e-3)
     # the prediction is not a restatement of the measured error: K_f enters it
     assert abs(m["steady_mean_e_lambda"]) > 0.1
-    assert m["peak_abs_torque"] == pytest.approx(float(np.max(np.abs(run.signals["u"]))))
+    assert m["peak_abs_torque"] == run.summary["peak_abs_torque"]
+    assert m["peak_abs_torque"] >= float(np.max(np.abs(run.signals["u"])))
+
+
+@pytest.fixture(scope="module")
+def adaptive_run():
+    """The paper's adaptive start-up, 0.3 s: its peaks lie between the 10 ms grid's points."""
+    scenario = parse_scenario("[simulation]\nhorizon = 0.3\nsegments = 3\n", "short.toml")
+    return scenario, simulate(scenario, "adaptive", progress=False)
+
+
+def test_the_peaks_of_a_point_are_the_runs_whole_transient(adaptive_run):
+    scenario, run = adaptive_run
+    m = measure(run, scenario, ("peak_abs_torque",), 2 * math.pi)
+    for key in DENSE_PEAKS:
+        assert m[key] == run.summary[key], key
+    grid = float(np.max(np.abs(run.signals["u"])))
+    assert m["peak_abs_torque"] > 2 * grid  # the grid would be less than half of it
+    assert m["peak_abs_u_f"] > float(np.max(np.abs(run.signals["u_f"])))
+
+
+@pytest.mark.parametrize("how", ["grid-only summary", "no peak_abs_u_f", "no summary"])
+def test_a_point_without_its_dense_peaks_raises_rather_than_take_the_grids(adaptive_run,
+                                                                           how):
+    scenario, run = adaptive_run
+    if how == "grid-only summary":  # a summary of the grid alone, as inspect makes one
+        summary = summarize(run.t, run.signals, run.extra)
+    elif how == "no peak_abs_u_f":
+        summary = {k: v for k, v in run.summary.items() if k != "peak_abs_u_f"}
+    else:
+        summary = {}
+    broken = dataclasses.replace(run, summary=summary)
+    with pytest.raises(DensePeakMissing, match="peak_abs_"):
+        measure(broken, scenario, ("peak_abs_torque",), 2 * math.pi)
 
 
 SMALL = """
