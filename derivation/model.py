@@ -13,6 +13,7 @@ from functools import cached_property
 import sympy as sp
 
 from . import constraints, lagrange, reduction, regressor, robot
+from .expressions import ExpressionTooLarge, check_constraint_text
 from .parameters import ModelInputs
 
 #: symbols for the velocity in linearizing coordinates w_dot = (xi1_dot, q_r_dot)
@@ -44,6 +45,12 @@ class SymbolicModel:
         self.q_m, self.q_r = self.q[:n, :], self.q[n:, :]
         self.dq_m = self.dq[:n, :]
         table = robot.symbol_table()
+        for text in self.inputs.constraint:  # bounded before SymPy evaluates its constants
+            if isinstance(text, str):
+                try:
+                    check_constraint_text(text)
+                except ExpressionTooLarge as exc:
+                    raise ValueError(f"constraint: {text!r}: {exc}") from None
         try:
             self.phi = sp.Matrix([sp.sympify(c, locals=table) for c in self.inputs.constraint])
         except (sp.SympifyError, SyntaxError, TypeError) as exc:

@@ -43,9 +43,12 @@ def generated_module(inputs: ModelInputs | None = None) -> ModuleType:
     if not path.exists():
         from ..progress import phase
         from .bundles import bundles
+        from .expressions import derivation_time_limit
         from .model import SymbolicModel
 
-        with phase("deriving the model and generating its code (SymPy; cached afterwards)"):
+        # past the time limit: DerivationTimeout, one line
+        with phase("deriving the model and generating its code (SymPy; cached afterwards)"), \
+                derivation_time_limit():
             model = SymbolicModel(inputs, compact=True)
             source = codegen.generate_source(bundles(model), header=repr(inputs.as_dict()))
             cache.write_generated(path, source)

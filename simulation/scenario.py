@@ -49,6 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..derivation.expressions import ExpressionTooLarge, check_constraint_text
 from ..derivation.parameters import (
     DEFAULT_CONSTRAINED,
     DEFAULT_CONSTRAINT,
@@ -328,6 +329,10 @@ class _Reader:
     def expression(self, value, text: str) -> None:
         """phi must be an arithmetic expression in q1, q2 and the parameters."""
         where = self.where("constraint", "phi", value)
+        try:  # its size and its constants bounded, before anything reaches SymPy
+            check_constraint_text(text)
+        except ExpressionTooLarge as exc:
+            raise self.fail(f"{where}: {exc}") from None
         try:
             tree = ast.parse(text.strip(), mode="eval")
         except SyntaxError as exc:
@@ -636,6 +641,12 @@ def _memory_bytes() -> int | None:
         return None
 
 
+def _count(n: int) -> str:
+    """A count as digits, or in three significant digits beyond a billion (1e-300 as an
+    output step gives a count of 300 digits)."""
+    return str(n) if n < 10**9 else f"{float(n):.3g}"
+
+
 def _size(nbytes: float) -> str:
     """Bytes as MiB or GiB, three digits."""
     return f"{nbytes / 2**20:.3g} MiB" if nbytes < 2**30 else f"{nbytes / 2**30:.3g} GiB"
@@ -657,7 +668,7 @@ def _check_limits(s: Scenario, reader: _Reader) -> None:
     if samples > MAX_SAMPLES:
         raise reader.fail(
             f"{where('simulation', 'output_dt', s.output_dt)}: horizon / output_dt gives "
-            f"{samples} samples, more than the limit of {MAX_SAMPLES} "
+            f"{_count(samples)} samples, more than the limit of {MAX_SAMPLES} "
             "(raise output_dt or shorten the horizon)"
         )
     if s.segments > MAX_SEGMENTS:
@@ -743,6 +754,61 @@ def _check_reachable_with(s: Scenario, reader: _Reader, where: str, start: np.nd
 
 _LINE = re.compile(r"\(at line (\d+), column (\d+)\)")
 
+#: the largest scenario file read [bytes] (the paper's is 3 kB; the text is recorded)
+MAX_FILE_BYTES = 1 << 20
+#: the deepest nesting of arrays, inline tables and tables a scenario may have (the
+#: deepest of the format, a gain matrix in [gains], is 3)
+MAX_NESTING = 16
+#: the TOML a nesting scan skips (strings, comments) and the brackets it counts
+_KEY = r"""(?:[A-Za-z0-9_-]+|"[^"\n]*"|'[^'\n]*')"""
+_NESTING_TOKENS = re.compile(
+    # a dotted key of more than MAX_NESTING parts (tomllib takes quadratic time on them)
+    rf"(?<![A-Za-z0-9_-]){_KEY}(?:[ \t]*\.[ \t]*{_KEY}){{{MAX_NESTING},}}"
+    r'|"""(?:[^\\]|\\.)*?"""|\'\'\'.*?\'\'\'|"(?:[^"\\\n]|\\.)*"|\'[^\'\n]*\''
+    r"|#[^\n]*|[\[\]{}]|\n", re.DOTALL)
+#: the byte order mark some editors write at the start of a UTF-8 file
+BOM = "\ufeff"
+
+
+def _check_nesting(text: str, name: str) -> None:
+    """Refuse brackets nested deeper than :data:`MAX_NESTING` before the TOML parser
+    recurses into them (100 000 ``[`` had been a RecursionError)."""
+    if text.count("[") + text.count("{") + text.count(".") <= MAX_NESTING:
+        return
+    depth, line = 0, 1
+    for match in _NESTING_TOKENS.finditer(text):
+        token = match.group()
+        if len(token) > 1 and token[0] not in "\"'#\n":
+            raise ScenarioError(f"scenario {name}: line {line}: a dotted key of more than "
+                                f"{MAX_NESTING} parts")
+        if token in "[{":
+            depth += 1
+            if depth > MAX_NESTING:
+                raise ScenarioError(f"scenario {name}: line {line}: arrays or tables nested "
+                                    f"more than {MAX_NESTING} deep")
+        elif token in "]}":
+            depth = max(0, depth - 1)
+        else:
+            line += token.count("\n")
+
+
+def _depth(data) -> int:
+    """How deep tables and arrays nest in parsed TOML (without recursion)."""
+    deepest, stack = 0, [(data, 0)]
+    while stack:
+        value, level = stack.pop()
+        if isinstance(value, dict):
+            children = value.values()
+        elif isinstance(value, list):
+            children = value
+        else:
+            continue
+        deepest = max(deepest, level + 1)
+        if deepest > MAX_NESTING:
+            return deepest
+        stack.extend((child, level + 1) for child in children)
+    return deepest
+
 
 def parse_scenario(text: str, name: str = "<string>", check_constraint: bool = True
                    ) -> Scenario:
@@ -753,8 +819,14 @@ def parse_scenario(text: str, name: str = "<string>", check_constraint: bool = T
     ScenarioError
         one line naming the key and its value (or the TOML syntax error's line).
     """
+    if text.startswith(BOM):  # a UTF-8 byte order mark: not TOML, but harmless
+        text = text[len(BOM):]
+    _check_nesting(text, name)
     try:
         data = tomllib.loads(text)
+    except RecursionError:  # a nesting the scan above did not see (it knows TOML's strings)
+        raise ScenarioError(f"scenario {name}: arrays or tables nested more than "
+                            f"{MAX_NESTING} deep") from None
     except tomllib.TOMLDecodeError as exc:
         message = str(exc).replace("\n", " ")
         match = _LINE.search(message)
@@ -771,6 +843,10 @@ def parse_scenario(text: str, name: str = "<string>", check_constraint: bool = T
                 f" (end of document): {detail}"
             ) from None
         raise ScenarioError(f"scenario {name}: TOML syntax error: {message}") from None
+    if _depth(data) > MAX_NESTING:  # e.g. dotted keys a.b.c... thousands deep
+        deepest = next(k for k, v in data.items() if _depth(v) >= MAX_NESTING)
+        raise ScenarioError(f"scenario {name}: {deepest}: tables or arrays nested more than "
+                            f"{MAX_NESTING} deep")
     if "source_text" in data:
         raise ScenarioError(f"scenario {name}: unknown key source_text at top level "
                             "(it is recorded, not read)")
@@ -802,6 +878,26 @@ def packaged_scenario_text(name: str = "paper") -> tuple[str, str]:
     return text, f"{name}.toml"
 
 
+def read_scenario_text(path: str | Path, limit: int = MAX_FILE_BYTES) -> str:
+    """A scenario file's text, read as UTF-8 up to ``limit`` bytes (ScenarioError beyond:
+    ``--scenario /dev/zero`` had filled the memory); newlines as ``read_text`` gives them."""
+    try:
+        with open(path, "rb") as stream:
+            data = stream.read(limit + 1)
+    except OSError as exc:
+        raise ScenarioError(f"scenario {path}: cannot read ({exc})".replace("\n", " ")
+                            ) from None
+    if len(data) > limit:
+        raise ScenarioError(f"scenario {path}: larger than the limit of {_size(limit)} "
+                            "(a scenario file is a few kB of TOML)")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"scenario {path}: cannot read ({exc})".replace("\n", " ")
+                            ) from None
+    return text.replace("\r\n", "\n").replace("\r", "\n")
+
+
 def load_scenario(path: str | Path | None = None, check_constraint: bool = True) -> Scenario:
     """A validated Scenario read from a TOML file (its text kept in source_text).
 
@@ -818,11 +914,7 @@ def load_scenario(path: str | Path | None = None, check_constraint: bool = True)
     if path is None:
         text, label = packaged_scenario_text("paper")
         return parse_scenario(text, label, check_constraint=check_constraint)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"scenario {path}: cannot read ({exc})".replace("\n", " ")
-                            ) from None
+    text = read_scenario_text(path)
     return parse_scenario(text, str(path), check_constraint=check_constraint)
 
 

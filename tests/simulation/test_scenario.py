@@ -402,3 +402,90 @@ def test_the_derivations_own_errors_are_still_a_bad_scenario():
         parse_scenario("[adaptation]\nunknowns = ['d']", "d.toml")
     with pytest.raises(ScenarioError, match=r"\[constraint\] phi = .*the arm cannot reach"):
         parse_scenario("[params]\nl1 = 1.2", "l1.toml")
+
+
+# ------------------------------------------------------------------ hostile files (issue 21)
+
+def test_a_scenario_file_is_read_with_a_size_limit(tmp_path):
+    from posforce.simulation.scenario import MAX_FILE_BYTES
+
+    # /dev/zero had been read whole (a MemoryError); a large file is refused unread
+    with pytest.raises(ScenarioError, match=r"/dev/zero: larger than the limit of 1 MiB"):
+        load_scenario("/dev/zero")
+    big = tmp_path / "big.toml"
+    big.write_text("# " + "x" * MAX_FILE_BYTES + "\n")
+    with pytest.raises(ScenarioError, match="larger than the limit"):
+        load_scenario(big)
+
+
+@pytest.mark.parametrize(("text", "pattern"), [
+    # 100 000 nested arrays had been a RecursionError of the TOML parser
+    ("[gains]\nKp = " + "[" * 100_000 + "]" * 100_000 + "\n",
+     r"line 2: arrays or tables nested more than 16 deep"),
+    ("x = " + "{a = " * 50 + "1" + "}" * 50 + "\n", r"nested more than 16 deep"),
+    # a dotted key of 100 000 parts: tomllib's time grows as its square (minutes)
+    ("a" + ".a" * 100_000 + " = 1\n", r"line 1: a dotted key of more than 16 parts"),
+])
+def test_a_scenario_file_is_read_with_a_nesting_limit(text, pattern):
+    with pytest.raises(ScenarioError, match=pattern) as info:
+        parse_scenario(text, "deep.toml")
+    assert "\n" not in str(info.value)
+
+
+def test_brackets_in_strings_and_comments_are_not_nesting():
+    text = ('name = "[[[[[[[[[[[[[[[[[[[[[[{{{{{{{{{{{{{{{{{{"  # [[[[[[[[[[[[[[[[[[[[[[[\n'
+            "[simulation]\nhorizon = 1.0\n")
+    assert parse_scenario(text, "fine.toml").name.startswith("[[[")
+
+
+def test_a_utf8_bom_is_accepted():
+    # "\ufeff" had been "TOML syntax error at line 1, column 1: Invalid statement"
+    scenario = parse_scenario("\ufeff[simulation]\nhorizon = 1.5\n", "bom.toml")
+    assert scenario.horizon == 1.5 and not scenario.source_text.startswith("\ufeff")
+
+
+def test_a_huge_sample_count_is_printed_compactly():
+    # output_dt = 1e-300 had printed the count's 300 digits
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario("[simulation]\nhorizon = 0.5\noutput_dt = 1e-300\n", "dt.toml")
+    assert "gives 5e+299 samples, more than the limit of 1000000" in str(info.value)
+    assert len(str(info.value)) < 200
+
+
+@pytest.mark.parametrize(("phi", "pattern"), [
+    # had passed validation and hung in SymPy (an integer of ten billion digits)
+    ("l1 + l2*sin(q2) + 0*10**10**10", r"the constant 10 \*\* 10 = 1e\+10 exceeds 1e\+06"),
+    ("l1 + l2*sin(q2) + 0*exp(exp(exp(10)))", r"exp\(exp\(10\)\) is beyond floating point"),
+    ("(l1 + l2*sin(q2))**100000", r"the exponent 100000 = 1e\+05 exceeds 16"),
+    ("l1 + l2*sin(q2) + q1*(1/0)", r"1 / 0 divides by zero"),
+    ("l1 + l2*sin(q2)" + " + 0*q1" * 200, r"1415 characters, more than the limit of 1000"),
+])
+def test_a_constraint_is_bounded_before_sympy_sees_it(phi, pattern):
+    with pytest.raises(ScenarioError, match=r"\[constraint\] phi = .*: " + pattern):
+        parse_scenario(f'[constraint]\nphi = "{phi}"\n', "phi.toml")
+
+
+def test_the_derivation_refuses_an_unbounded_constraint_given_in_python():
+    from posforce.derivation import ModelInputs
+    from posforce.derivation.model import SymbolicModel
+
+    with pytest.raises(ValueError, match=r"^constraint: .*exceeds 1e\+06"):
+        SymbolicModel(ModelInputs(constraint=("l1 + l2*sin(q2) + 0*10**10**10",)))
+
+
+def test_a_derivation_past_its_time_limit_is_stopped_in_one_line(tmp_path, monkeypatch):
+    import time
+
+    from posforce.derivation.expressions import DerivationTimeout, derivation_time_limit
+
+    monkeypatch.setenv("POSFORCE_DERIVATION_TIMEOUT", "0.2")
+    start = time.monotonic()
+    with pytest.raises(DerivationTimeout, match=r"^constraint: .* past the limit of 0.2 s"):
+        with derivation_time_limit():
+            while time.monotonic() - start < 30:  # a derivation that would not end
+                sum(range(1000))
+    assert time.monotonic() - start < 10  # a guard: the limit stopped it
+    # a new constraint, derived in an empty cache: stopped, and a bad scenario
+    monkeypatch.setenv("POSFORCE_CACHE_DIR", str(tmp_path / "cache"))
+    with pytest.raises(ScenarioError, match=r"\[constraint\] phi = .*past the limit of 0.2 s"):
+        parse_scenario('[constraint]\nphi = "l1 + l2*sin(q2) + 0.00123*q1"\n', "slow.toml")
