@@ -6,10 +6,11 @@ returns a :class:`TheoremResult`: the name, the equation, whether it holds, the
 measured numbers and a one-paragraph account.
 
 Where a scenario is passed, the Lyapunov functions are recomputed from the
-run's signals (q, s, e, a_hat) with that scenario's gains, i.e. the function
-of the theorem as stated for the claimed gains; the run may have been produced
-by a different (broken) controller, which is how the tests show that a check
-can fail.  Without a scenario the run's recorded ``V`` is used.
+run's states (q, w_dot, a_hat) with that scenario's reference and gains -- e, e_dot
+and s = e_dot + Lambda e built here (:func:`tracking_errors`), not read from the
+position block -- i.e. the function of the theorem as stated for the claimed gains;
+the run may have been produced by a different (broken) controller, which is how the
+tests show that a check can fail.  Without a scenario the run's recorded ``V`` is used.
 
 Checks
 ------
@@ -132,17 +133,48 @@ def _check_run(run: RunResult) -> None:
         raise ValueError(f"run has {run.t.size} samples ({run.status}: {run.message})")
 
 
+def reference_zeta(reference, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """zeta_d(t), zeta_d_dot(t), zeta_d_ddot(t) of the scenario's reference in closed form,
+    zeta_d = offset + amplitude sin(frequency t + phase) (one row per time of an array t)."""
+    off, amp, freq, ph = (np.asarray(getattr(reference, f), float)
+                          for f in ("offset", "amplitude", "frequency", "phase"))
+    arg = (np.outer(t, freq) if np.ndim(t) else freq * float(t)) + ph
+    return off + amp * np.sin(arg), amp * freq * np.cos(arg), -amp * freq**2 * np.sin(arg)
+
+
+def tracking_errors(run: RunResult, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """e and s of (25) along the run, built without the position block's outputs.
+
+    e = zeta - zeta_d with zeta from the run's q (the model's kinematics) and zeta_d from
+    the scenario's reference (:func:`reference_zeta`); e_dot = zeta_dot - zeta_d_dot with
+    zeta_dot the free components of the run's w_dot; s = e_dot + Lambda e with the
+    scenario's Lambda (the claimed one).
+    """
+    model = model_for(scenario)
+    q = np.asarray(run.signals["q"], float)
+    dw = np.asarray(run.signals["dw"], float)
+    free = list(model.free_w)
+    zeta = np.array([model.fn.zeta(qn, model.p)[0][free] for qn in q])
+    zd, dzd, _ = reference_zeta(scenario.reference, run.t)
+    e = zeta - zd
+    de = dw[:, free] - dzd
+    Lam = as_matrix(scenario.gains.Lambda, len(free))
+    return e, de + e @ Lam.T
+
+
 def _lyapunov(run: RunResult, scenario: Scenario | None, adaptive: bool) -> np.ndarray:
     """V of (27) (or V_a of (37)) along the run.
 
-    Without a scenario: the run's recorded V.  With one: recomputed from q, s, e
-    (and a_hat) with that scenario's K_p (and Gamma) and its true parameters.
+    Without a scenario: the run's recorded V.  With one: recomputed from q, w_dot (and
+    a_hat) with that scenario's Lambda (in s, :func:`tracking_errors`, not the position
+    block's s), K_p (and Gamma) and its true parameters.
     """
     if scenario is None:
         return np.asarray(run.signals["V"], float)[:, 0]
     model = model_for(scenario)
     Kp = as_matrix(scenario.gains.Kp, 3)
-    q, s, e = (np.asarray(run.signals[k], float) for k in ("q", "s", "e"))
+    q = np.asarray(run.signals["q"], float)
+    e, s = tracking_errors(run, scenario)
     V = np.empty(len(run.t))
     a_true = model.theta_vector()
     Gi = np.linalg.inv(as_matrix(scenario.gains.Gamma, len(a_true))) if adaptive else None
@@ -490,10 +522,7 @@ def desired_w(model, reference, t: float, q: np.ndarray):
     -------
     (w_d, dw_d, ddw_d, q_d): q_d is q with the manipulator coordinates of w_d.
     """
-    off, amp, freq, ph = (np.asarray(getattr(reference, f), float)
-                          for f in ("offset", "amplitude", "frequency", "phase"))
-    arg = freq * t + ph
-    z, dz, ddz = off + amp * np.sin(arg), amp * freq * np.cos(arg), -amp * freq**2 * np.sin(arg)
+    z, dz, ddz = reference_zeta(reference, t)
     qd = np.array(q, dtype=float)
     for j, i in enumerate(model.free_w):
         if i >= 2:  # a manipulator coordinate: w index i is q index i + 3
@@ -719,5 +748,5 @@ __all__ = [
     "ForceSweep", "TheoremResult", "adaptive_lyapunov_nonincreasing", "constraint_branches",
     "constraint_decay", "constraint_rate", "desired_w",
     "exponential_bound", "force_error_sweep", "force_relation", "loop_choice_invariance",
-    "lyapunov_nonincreasing", "sup_lambda_max_ML",
+    "lyapunov_nonincreasing", "reference_zeta", "sup_lambda_max_ML", "tracking_errors",
 ]

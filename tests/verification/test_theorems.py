@@ -113,10 +113,74 @@ def test_V_never_increases_in_the_paper_scenario(paper_run):
     assert res.measured["V_end"] < 1e-10 * res.measured["V0"]
 
 
-def test_V_recomputed_from_the_signals_equals_the_recorded_V(paper_run):
-    V = paper_run.signals["V"][:, 0]
-    Vc = T._lyapunov(paper_run, PAPER, adaptive=False)
-    assert np.allclose(Vc, V, rtol=1e-12, atol=1e-12 * V[0])
+def _hand():
+    from tests.blocks.hand import hand_model, with_rod
+
+    return hand_model(), with_rod(PAPER.params)
+
+
+def _hand_V(run, every: int = 50):
+    """V of (27) by the hand model (tests/blocks/hand.py): M_L = L^T M1 L of the hand
+    Lagrangian, e = zeta - zeta_d with the reference written out here, s = e_dot + 10 e."""
+    hand, p = _hand()
+    R = PAPER.reference
+    idx = np.arange(0, run.t.size, every)
+    V = []
+    for n in idx:
+        t, q, dw = run.t[n], run.signals["q"][n], run.signals["dw"][n]
+        arg = R.frequency * t + R.phase
+        zd, dzd = R.offset + R.amplitude * np.sin(arg), R.amplitude * R.frequency * np.cos(arg)
+        e = hand.zeta(q, p) - zd
+        s = (dw[:3] - dzd) + 10.0 * e  # zeta_dot = (xi_1_dot, q1_dot), Lambda = 10 I
+        ML = hand.reduced(q, dw, p)[0]
+        V.append(0.5 * s @ ML @ s + 0.5 * 1000.0 * e @ e)
+    return idx, np.array(V)
+
+
+def test_V_recomputed_from_the_run_equals_V_by_the_hand_model(paper_run):
+    # independent of the position block and of the derivation: the hand Lagrangian's M_L,
+    # the reference and the paper's Lambda, K_p written out
+    idx, V_hand = _hand_V(paper_run)
+    V_check = T._lyapunov(paper_run, PAPER, adaptive=False)[idx]
+    V_rec = paper_run.signals["V"][idx, 0]
+    assert np.allclose(V_check, V_hand, rtol=1e-9, atol=1e-12 * V_hand[0])
+    assert np.allclose(V_rec, V_hand, rtol=1e-9, atol=1e-12 * V_hand[0])
+
+
+def test_e_and_s_are_built_without_the_position_blocks_outputs(paper_run):
+    e, s = T.tracking_errors(paper_run, PAPER)
+    assert np.allclose(e, paper_run.signals["e"], rtol=0, atol=1e-12)
+    assert np.allclose(s, paper_run.signals["s"], rtol=0, atol=1e-9)
+    # told another Lambda, s is another one: it is not read from the run
+    other = _scenario(gains=_gains(Lambda=3.0 * np.eye(3)))
+    s3 = T.tracking_errors(paper_run, other)[1]
+    assert np.allclose(s3 - s, -7.0 * e, rtol=0, atol=1e-12)
+
+
+def _position_controller_with_Lambda(factor):
+    from posforce.blocks.position import position_controller
+
+    def build(model, Kp, Kd, Lambda, **kw):
+        return position_controller(model, Kp, Kd, factor * np.asarray(Lambda), **kw)
+
+    return build
+
+
+@pytest.mark.parametrize("case", ["nonadaptive", "adaptive"])
+def test_V_check_catches_a_position_block_with_a_wrong_Lambda(monkeypatch, case):
+    # the run's own V (with the block's s, Lambda = 3 I) decreases; V of the claimed
+    # Lambda = 10 I, from the run's states, does not
+    monkeypatch.setattr(posforce.simulation.diagram, "position_controller",
+                        _position_controller_with_Lambda(0.3))
+    s = _scenario(horizon=3.0)
+    run = simulate(s, case, progress=False)
+    assert run.status == "completed"
+    check = (T.lyapunov_nonincreasing if case == "nonadaptive"
+             else T.adaptive_lyapunov_nonincreasing)
+    assert check(run).holds  # the block's own s: what the check read before issue 19
+    res = check(run, scenario=s)
+    assert not res.holds, str(res)
+    assert res.measured["largest_increase_rel"] > 1e-3
 
 
 def test_V_check_catches_a_wrong_sign_Kp(wrong_sign_Kp_run):
@@ -134,13 +198,40 @@ def test_V_check_catches_a_negative_Kd(negative_Kd_run):
 
 # ------------------------------------------------------------------ (28)-(32)
 
+def _hand_sup_lambda_max_ML() -> float:
+    """sup of lambda_max(M_L) of the hand model over the configurations on the floor:
+    M_L depends on q1 and q2 only (checked at two headings), q2 on either root of
+    l1 + l2 sin q2 = 0; a grid of 720 values of q1, then a bounded scalar search."""
+    from scipy.optimize import minimize_scalar
+
+    hand, p = _hand()
+    root = math.asin(-p["l1"] / p["l2"])
+
+    def lam(q1, q2, theta=0.0):
+        q = np.array([0.3, -0.2, theta, 0.0, 0.0, q1, q2])
+        return float(np.linalg.eigvalsh(hand.reduced(q, np.zeros(4), p)[0])[-1])
+
+    best = -np.inf
+    for q2 in (root, math.pi - root):
+        assert lam(0.4, q2, theta=1.1) == pytest.approx(lam(0.4, q2), rel=1e-12)
+        grid = np.linspace(-math.pi, math.pi, 720, endpoint=False)
+        vals = [lam(q1, q2) for q1 in grid]
+        j = int(np.argmax(vals))
+        h = grid[1] - grid[0]
+        res = minimize_scalar(lambda x, q2=q2: -lam(x, q2), bounds=(grid[j] - h, grid[j] + h),
+                              method="bounded", options={"xatol": 1e-10})
+        best = max(best, vals[j], -float(res.fun))
+    return best
+
+
 def test_exponential_bound_holds_in_the_paper_scenario(paper_run):
     res = T.exponential_bound(paper_run, PAPER)
     assert res.holds, str(res)
     m = res.measured
     assert m["alpha"] == pytest.approx(500.0)          # 1/2 lambda_max(K_p) dominates
     assert m["beta"] == pytest.approx(100.0)           # lambda_min(K_d)
-    assert 100.0 < m["sup_lambda_max_ML"] < 1000.0     # ~139 kg: M_L does not set alpha
+    # sup lambda_max(M_L) on the constraint by the hand model: ~139 kg, M_L does not set alpha
+    assert m["sup_lambda_max_ML"] == pytest.approx(_hand_sup_lambda_max_ML(), rel=1e-7)
     assert m["worst_ratio"] < 1.0
     # the bound is conservative: the observed decay is an order of magnitude faster
     assert m["observed_rate_min_instantaneous"] > m["bound_rate"]
@@ -218,6 +309,28 @@ def test_constraint_check_catches_a_plant_with_other_alpha_beta():
 
 # ------------------------------------------------------------------ (33)-(34)
 
+def _hand_lambda_0_plus_v(run, window: float = 2.0 * math.pi) -> float:
+    """The mean over the last ``window`` seconds of lambda_0 + v by the hand model
+    (tests/blocks/hand.py): lambda_0 = Z (C1 w_dot + D1 - B1 u_p), the contact force of
+    the position torques alone on the constraint, and v = Z M1 (w_d_dd - K1 e_w_d -
+    K0 e_w) of (26), Z M1 = (J_w M1^-1 J_w^T)^-1 J_w; Z M1 sees only the q2 component,
+    whose desired value is the constant root of l1 + l2 sin q2 = 0."""
+    hand, p = _hand()
+    q2_d = math.asin(-p["l1"] / p["l2"])
+    last = np.flatnonzero(run.t >= run.t[-1] - window)
+    vals = []
+    for n in last:
+        q, dw, up = run.signals["q"][n], run.signals["dw"][n], run.signals["u_p"][n]
+        M1, C1, D1, B1 = hand.linearized(q, dw, p)
+        Jw = hand.Jw(q, p)
+        ZM1 = np.linalg.solve(Jw @ np.linalg.solve(M1, Jw.T), Jw)
+        lam0 = ZM1 @ np.linalg.solve(M1, C1 @ dw + D1 - B1 @ up)
+        x = np.zeros(4)
+        x[3] = -10.0 * dw[3] - 100.0 * (q[6] - q2_d)  # K1 = 10 I, K0 = 100 I
+        vals.append(float((lam0 + ZM1 @ x)[0]))
+    return float(np.mean(vals))
+
+
 def test_force_error_follows_the_derived_relation_for_every_Kf(sweep):
     result, _ = sweep
     assert result.derived.holds, str(result.derived)
@@ -229,7 +342,11 @@ def test_force_error_scales_as_one_over_one_plus_Kf(sweep):
     result, _ = sweep
     scaled = [row["scaled"] for row in result.table]
     assert np.ptp(scaled) < 1e-3 * np.mean(scaled)
-    assert 50.0 < np.mean(scaled) < 100.0  # ~70.5 N: lambda_0 averaged over a period
+    # (1 + K_f) e_lambda averages lambda_0 + v over the last period: ~70.5 N, computed
+    # by the hand model from each run's states
+    _, runs = sweep
+    for row in result.table:
+        assert row["scaled"] == pytest.approx(_hand_lambda_0_plus_v(runs[row["Kf"]]), rel=1e-6)
 
 
 def test_force_error_does_not_vanish_contrary_to_34(sweep):
@@ -240,8 +357,10 @@ def test_force_error_does_not_vanish_contrary_to_34(sweep):
     assert claim.measured["max_final_abs_position_error"] < 1e-4
     assert claim.measured["max_abs_paper_34_prediction"] < 1e-9
     # ... but the steady force error is lambda_0 / (1 + K_f), not 0
+    _, runs = sweep
     row = {r["Kf"]: r for r in result.table}[100.0]
-    assert row["steady_e_lambda"] > 0.5
+    assert row["steady_e_lambda"] == pytest.approx(_hand_lambda_0_plus_v(runs[100.0]) / 101.0,
+                                                   rel=1e-6)
 
 
 def test_force_relation_check_catches_a_wrong_Kf(sweep):
@@ -334,8 +453,12 @@ def test_the_off_constraint_start_is_a_stated_offset_from_the_solvers_point(name
     assert off.q0[6] - on[6] == pytest.approx(OFF_CONSTRAINT_OFFSET, abs=1e-12)
     assert off.horizon == 1.0 and not off.on_constraint
     phi0 = model.fn.tangent(off.q0, np.zeros(4), model.p)[0][0]
-    # a small violation of the plane, not the floor's 0.2 m below it
-    assert 0.0 < phi0 < 0.06
+    # a small violation of the plane, not the floor's 0.2 m below it: phi = l1 + l2 sin q2
+    # - 0.2 written out, with sin q2 = (0.2 - l1) / l2 on the plane
+    l1, l2 = s.params["l1"], s.params["l2"]
+    assert math.sin(on[6]) == pytest.approx((0.2 - l1) / l2, rel=1e-12)
+    assert phi0 == pytest.approx(l1 + l2 * math.sin(on[6] + OFF_CONSTRAINT_OFFSET) - 0.2,
+                                 rel=1e-9)
     run = simulate(off, "nonadaptive", progress=False)
     res = T.constraint_decay(run, off)
     assert res.holds, str(res)
