@@ -68,20 +68,37 @@ def _load_scenario(path: str | None):
 
 
 def _make_out(out: Path) -> None:
+    _check_out(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:  # e.g. --out names an existing file: bad input, not a failure
+    except OSError as exc:  # e.g. a parent that cannot be written: bad input
         raise UsageError(f"--out {out}: cannot create the directory "
+                         f"({exc.strerror or type(exc).__name__})") from None
+
+
+def _check_out(out: Path) -> None:
+    """An existing ``--out`` must be a directory this process can write (UsageError,
+    exit 2, before anything is computed); a missing one is made later."""
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise UsageError(f"--out {out}: is a file, not a directory")
+    import tempfile
+
+    try:  # a real write, not the permission bits (root, read-only mounts, ACLs)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise UsageError(f"--out {out}: cannot write there "
                          f"({exc.strerror or type(exc).__name__})") from None
 
 
 def _drop_if_empty(out: Path, created: bool) -> None:
     """Remove the output directory this command created if a failed run left it empty."""
-    if created:
-        try:
-            out.rmdir()
-        except OSError:  # not empty (or gone): leave it
-            pass
+    if created:  # not empty (or gone): left alone; the claims' lock and our claims go
+        from .recording.paths import remove_if_empty
+
+        remove_if_empty(out)
 
 
 def _preflight(scenario, cases, label: str) -> None:
@@ -128,10 +145,13 @@ def cmd_simulate(args) -> int:
 
             raise RecordingError(f"cannot start the recording process ({exc}); "
                                  "--no-record runs without it") from None
+    claims: list = []
     try:
-        code = _simulate(args, sink)
+        code = _simulate(args, sink, claims)
     finally:
         failed = sink.end() if sink is not None else None
+        for claim in claims:  # after the recordings are closed and renamed
+            claim.release()
     if failed and code == 0:
         if not sink.notified:
             print(f"posforce simulate: {failed}", file=sys.stderr)
@@ -139,7 +159,7 @@ def cmd_simulate(args) -> int:
     return code
 
 
-def _simulate(args, sink) -> int:
+def _simulate(args, sink, claims: list) -> int:
     scenario = _load_scenario(args.scenario)
     if args.loop:
         scenario.force_loop = args.loop
@@ -147,25 +167,40 @@ def _simulate(args, sink) -> int:
         scenario.engine = args.engine
     cases = ("nonadaptive", "adaptive") if args.case == "both" else (args.case,)
     label = args.scenario or "paper.toml"
-    _preflight(scenario, cases, label)
     out = Path(args.out) if args.out else Path("logs")
+    _check_out(out)  # before the model is derived or loaded
+    _preflight(scenario, cases, label)
     created = not out.exists()
     _make_out(out)
 
-    from .recording.paths import free_suffix, with_suffix
+    from .recording.paths import claim_outputs, with_suffix
     from .report.figures import figure_paths
     from .report.summary import format_summary
 
     # one suffix for all of this run's files: a rerun without --force neither
-    # overwrites the previous run's figures nor names its recordings apart from them
+    # overwrites the previous run's figures nor names its recordings apart from them;
+    # claimed under a lock of the directory, so that runs into one --out at once never
+    # share a name (a recording and the figures are written under temporary names)
     planned = [] if args.no_record else [out / f"{case}.rrd" for case in cases]
     if not args.no_figures:
         planned += figure_paths(out, "", adaptive="adaptive" in cases)
-    tag = free_suffix(planned, force=args.force)
+    if args.force:
+        odd = next((p for p in planned if p.exists() and not p.is_file()), None)
+        if odd is not None:
+            raise UsageError(f"--force: {odd} is not a file (a directory?): cannot overwrite it")
+    pids = [os.getpid()] + ([sink.proc.pid] if sink is not None else [])
+    try:
+        claim = claim_outputs(planned, force=args.force, pids=pids)
+    except UsageError:
+        _drop_if_empty(out, created)
+        raise
+    claims.append(claim)
+    tag = claim.tag
     if tag:
-        existing = next(p for p in planned if p.exists())
+        existing = next((p for p in planned if p.exists()), planned[0])
+        why = "exists" if existing.exists() else "is being written by another run"
         figures = "" if args.no_figures or args.no_record else f" and its figures *{tag}.png"
-        print(f"{existing} exists: writing this run as {with_suffix(planned[0], tag)}{figures} "
+        print(f"{existing} {why}: writing this run as {with_suffix(planned[0], tag)}{figures} "
               "(use --force to overwrite)", file=sys.stderr)
 
     runs = {}
@@ -204,6 +239,12 @@ def _simulate(args, sink) -> int:
         return _simulate_interrupted(sink, recorders, out, created)
     except KeyboardInterrupt:
         return _simulate_interrupted(sink, recorders, out, created)
+    if sink is not None and code == 0 and sink.end() is not None:
+        # the recordings failed (a full disk, the recording process gone) and were
+        # removed: the summary names none (cmd_simulate says why, exit 1)
+        for s in summaries.values():
+            s.pop("recording", None)
+        _drop_if_empty(out, created)  # (cmd_simulate prints the failure, exit 1)
     if code:
         _drop_if_empty(out, created)
     if args.json:
@@ -243,8 +284,10 @@ def _simulate_case(args, scenario, case: str, path: Path, sink, recorders: list)
         if sink is not None:
             from .recording.schema import static_metadata
 
+            # written under a temporary name, renamed (and its claim dropped) when closed
             recorder = sink.open(path, case, static_metadata(scenario, case),
-                                 spawn=args.spawn, connect=args.connect, force=args.force)
+                                 spawn=args.spawn, connect=args.connect, force=args.force,
+                                 partial=True)
             recorders.append(recorder)
         run = simulate(scenario, case, recorder=recorder,
                        progress=None if not args.json else False)
@@ -293,13 +336,16 @@ def cmd_inspect(args) -> int:
 
 
 def cmd_snapshot(args) -> int:
-    from .recording.snapshot import snapshot, time_problem
+    from .recording.snapshot import output_problem, snapshot, time_problem
 
     if not Path(args.file).exists():
         raise UsageError(f"no such recording: {args.file}")
     problem = time_problem(args.file, args.time)
     if problem is not None:  # before a viewer is started: bad input, exit 2
         raise UsageError(f"--time {args.time:g}: {args.file}: {problem}")
+    problem = output_problem(args.output)
+    if problem is not None:  # before the viewer renders: bad input, exit 2
+        raise UsageError(f"-o {args.output}: {problem}")
     path = snapshot(args.file, args.time, args.output)
     print(f"wrote {path}")
     return 0

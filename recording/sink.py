@@ -48,8 +48,9 @@ import sys
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
+from ..errors import RecordingError
 from ..interrupts import sigint_deferred
-from .paths import free_path
+from .paths import free_path, partial_path
 
 #: the frame header: the pickled message's length
 _HEADER = struct.Struct("<Q")
@@ -79,9 +80,13 @@ class RecordingProcess:
     def __init__(self, notify: Callable[[str], None] | None = None,
                  python: str | None = None) -> None:
         self.notify = notify or _default_notify
+        env = dict(os.environ)
+        # Rerun's own log lines (a file it cannot write: several ERROR lines) are not the
+        # command's one line: the recorder reports the failure itself
+        env.setdefault("RUST_LOG", "off")
         self.proc = subprocess.Popen(
             [python or sys.executable, "-m", "posforce.recording.sink"],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None,
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None, env=env,
             start_new_session=True,  # a Ctrl-C in the terminal reaches the command only
         )
         self.recorders: list[RemoteRecorder] = []
@@ -152,7 +157,15 @@ class RecordingProcess:
                     status = {"error": f"the recording process ended with status {proc.returncode} "
                                        "and no status"}
                 self.error = status.get("error")
+            if self.error is not None and proc.returncode != 0:
+                self._remove_partial()
         return self.error
+
+    def _remove_partial(self) -> None:
+        """Remove what a recording process that died (or failed) left half-written."""
+        for recorder in self.recorders:
+            if recorder.partial:
+                partial_path(recorder.path).unlink(missing_ok=True)
 
 
 class RemoteRecorder:
@@ -167,6 +180,8 @@ class RemoteRecorder:
                  static: Mapping, *, force: bool = False,
                  notify: Callable[[str], None] | None = None, **options) -> None:
         self.sink, self.rid, self.case = sink, rid, case
+        #: written under a temporary name, renamed when closed (posforce simulate)
+        self.partial = bool(options.get("partial", False))
         notify = notify or sink.notify
         requested = Path(path)
         self.path = free_path(requested, force)
@@ -230,6 +245,14 @@ class RemoteRecorder:
 # ------------------------------------------------------------------- the child
 
 
+def _failure(op: str, exc: BaseException) -> str:
+    """The status line of a failed call: a RecordingError's own words (it names the
+    file), else the call and the exception."""
+    if isinstance(exc, RecordingError):
+        return _first_line(exc)
+    return f"recording {op}: {_first_line(exc)}"
+
+
 def _read_frames(stream, put) -> None:
     """The reader thread: every whole frame of ``stream`` to ``put``, then None."""
     try:
@@ -282,28 +305,29 @@ def serve(stream=None, out=None) -> int:
             elif op == "close":
                 recorders[rid].close()
         except Exception as exc:  # the first failure is the status; the others go on
-            error = error or f"recording {op}: {_first_line(exc)}"
+            error = error or _failure(op, exc)
             rec = recorders.pop(rid, None)
-            if rec is not None:
-                try:
-                    rec.close()
-                except Exception:  # noqa: S110 - already failing: the first error is kept
-                    pass
+            if rec is not None:  # e.g. a full disk: nothing half-made is left
+                rec.discard()
         if frames.empty():  # caught up with the run: what it handed over goes to disk
             for rid in unsent & recorders.keys():
                 try:
                     recorders[rid].send_pending()
                 except Exception as exc:
-                    error = error or f"recording send: {_first_line(exc)}"
+                    error = error or _failure("send", exc)
+                    recorders.pop(rid).discard()
             unsent.clear()
     for rec in recorders.values():  # the end (or the parent gone): all it was handed
         try:
             rec.close()
         except Exception as exc:
-            error = error or f"recording close: {_first_line(exc)}"
+            error = error or _failure("close", exc)
     kept = {str(rec.path): rec.kept for rec in recorders.values()}
-    out.write(json.dumps({"error": error, "kept": kept}) + "\n")
-    out.flush()
+    try:
+        out.write(json.dumps({"error": error, "kept": kept}) + "\n")
+        out.flush()
+    except (BrokenPipeError, OSError, ValueError):  # the parent is gone (killed): the
+        pass  # files are closed and renamed all the same; nobody waits for the status
     return 0 if error is None else 1
 
 
@@ -313,7 +337,10 @@ def main() -> None:
     which waits for this exit)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when it ends
     code = serve()
-    sys.stderr.flush()
+    try:
+        sys.stderr.flush()
+    except OSError:
+        pass
     os._exit(code)
 
 

@@ -63,6 +63,27 @@ def time_problem(rrd_path: str | os.PathLike, time_s: float) -> str | None:
     return None
 
 
+def output_problem(out_png: str | os.PathLike) -> str | None:
+    """Why a PNG cannot be written to ``out_png`` (checked before the viewer renders), or
+    None: a directory in its place, a parent that is a file or cannot be written."""
+    out = Path(out_png)
+    if out.is_dir():
+        return "is a directory (give the PNG's file name)"
+    if out.exists() and not out.is_file():
+        return "is not a regular file"
+    parent = out.parent
+    while not parent.exists() and parent != parent.parent:  # made by the snapshot
+        parent = parent.parent
+    if not parent.is_dir():
+        return f"{parent} is not a directory"
+    try:  # a real write, not the permission bits (root, read-only mounts)
+        with tempfile.TemporaryFile(dir=parent):
+            pass
+    except OSError as exc:
+        return f"cannot write in {parent} ({exc.strerror or type(exc).__name__})"
+    return None
+
+
 def vulkan_icds() -> list[str]:
     """The Vulkan driver manifests found (Linux); the environment's override wins."""
     for var in ("VK_DRIVER_FILES", "VK_ICD_FILENAMES"):
@@ -217,6 +238,9 @@ def snapshot(
     problem = time_problem(rrd, time_s)
     if problem is not None:
         raise SnapshotError(f"{rrd_path}: {problem}")
+    problem = output_problem(out)
+    if problem is not None:  # before rendering (it had been an IsADirectoryError after)
+        raise SnapshotError(f"-o {out_png}: {problem}")
     problem = renderer_problem()
     if problem is not None:
         cls = RendererUnavailable if "Vulkan" in problem else SnapshotError
@@ -268,7 +292,15 @@ def snapshot(
         if not png:
             raise SnapshotError("the viewer returned an empty screenshot")
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_bytes(png)
+        tmp = out.with_name(f".{out.name}.tmp")  # never a half-written PNG under out
+        try:
+            tmp.write_bytes(png)
+            os.replace(tmp, out)
+        except OSError as exc:
+            raise SnapshotError(f"cannot write {out_png} "
+                                f"({exc.strerror or type(exc).__name__})") from None
+        finally:
+            tmp.unlink(missing_ok=True)
         return out
     finally:
         viewer.close()

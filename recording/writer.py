@@ -37,9 +37,16 @@ from urllib.parse import urlsplit
 import numpy as np
 import rerun as rr
 
+from ..errors import RecordingError
 from ..interrupts import sigint_deferred
 from .blueprint import build_blueprint
-from .paths import free_path, free_suffix, with_suffix  # noqa: F401 (re-exported)
+from .paths import (  # noqa: F401 (free_suffix, with_suffix: re-exported)
+    finish_output,
+    free_path,
+    free_suffix,
+    partial_path,
+    with_suffix,
+)
 from .schema import (
     _PALETTE,
     _SERIES_COLOURS,
@@ -85,6 +92,23 @@ def viewer_listening(host: str, port: int, timeout: float = 0.3) -> bool:
 
 def _default_notify(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
+
+
+def _first_line(exc: BaseException) -> str:
+    lines = str(exc).splitlines()
+    return lines[0] if lines else type(exc).__name__
+
+
+def _why(path: Path, exc: BaseException) -> str:
+    """Why a file could not be written: Rerun's writer thread says only that it stopped;
+    a full disk is named when it is one."""
+    try:
+        st = os.statvfs(path.parent)
+        if st.f_bavail * st.f_frsize < (1 << 20):
+            return "No space left on device"
+    except (OSError, AttributeError):
+        pass
+    return _first_line(exc)
 
 
 
@@ -134,6 +158,7 @@ class Recorder:
         force_scale: float | None = None,
         notify: Callable[[str], None] | None = None,
         send_every: float = 0.25,
+        partial: bool = False,
     ) -> None:
         self.notify = notify or _default_notify
         self.case = case
@@ -143,6 +168,10 @@ class Recorder:
         if self.path != requested:
             self.notify(f"{requested} exists: recording to {self.path} (use --force to overwrite)")
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        #: the file written: ``path``, or with ``partial`` its temporary name
+        #: (:func:`posforce.recording.paths.partial_path`), renamed to ``path`` (and its
+        #: claim dropped) when the recording is closed
+        self.file = partial_path(self.path) if partial else self.path
         self.unknowns = list(self.static.get("unknowns") or [])
         self.rate_3d = rate_3d
         #: wall seconds between two sends of pending segments (0: every segment at once)
@@ -201,11 +230,15 @@ class Recorder:
         sends the static data first, so the file is complete from its first sample
         on, and a run that stops before it has any sample leaves no file at all.
         """
-        sinks = [rr.FileSink(str(self.path))]
+        sinks = [rr.FileSink(str(self.file))]
         self._created = True
         if self.streaming_url is not None:
             sinks.append(rr.GrpcSink(self.streaming_url))
-        self.rec.set_sinks(*sinks, default_blueprint=self.blueprint)
+        try:
+            self.rec.set_sinks(*sinks, default_blueprint=self.blueprint)
+        except RuntimeError as exc:  # e.g. "Failed to write: No space left on device"
+            raise RecordingError(f"cannot write {self.path} ({_why(self.path, exc)})"
+                                 ) from None
 
     def _discard(self) -> None:
         """Take down a stream whose set-up did not complete, and remove its file."""
@@ -217,12 +250,12 @@ class Recorder:
             except Exception:  # best effort: the set-up already failed
                 pass
         if self._created:
-            self.path.unlink(missing_ok=True)
+            self.file.unlink(missing_ok=True)
 
     @property
     def kept(self) -> bool:
         """Whether the run left a file: a run closed before its first sample leaves none."""
-        return self._created and self.path.exists()
+        return self._created and (self.path.exists() or self.file.exists())
 
     def _flush(self, timeout_sec: float = 1e38) -> None:
         """Flush to the file; a viewer that goes away costs one notice, not the run.
@@ -236,8 +269,9 @@ class Recorder:
         except RuntimeError as exc:
             if self._viewer_lost:
                 return
-            if self.streaming_url is None:
-                raise
+            if self.streaming_url is None:  # the file sink failed (e.g. a full disk)
+                raise RecordingError(f"cannot write {self.path} ({_why(self.path, exc)})"
+                                     ) from None
             first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             self.notify(
                 f"lost the Rerun viewer at {self.streaming_url} ({first}): "
@@ -411,12 +445,30 @@ class Recorder:
                 self.send_pending()
             finally:
                 self._closed = True
+            failed = None
             if self._created:
                 try:
                     self._flush(timeout_sec=10.0)
-                except Exception as exc:  # a stuck viewer must not lose the file
-                    self.notify(f"flushing the recording failed ({str(exc).splitlines()[0]})")
+                except Exception as exc:
+                    if self.streaming_url is None:  # the file itself (e.g. a full disk)
+                        failed = exc
+                    else:  # a stuck viewer must not lose the file
+                        self.notify(f"flushing the recording failed ({_first_line(exc)})")
             self.rec.disconnect()
+            if failed is not None:  # nothing half-made is left
+                self._discard()
+                if isinstance(failed, RecordingError):
+                    raise failed
+                raise RecordingError(f"cannot write {self.path} ({_why(self.path, failed)})")
+            if self._created and self.file != self.path:
+                finish_output(self.file, self.path)
+
+    def discard(self) -> None:
+        """Close without keeping anything: the recording's file is removed (a recording
+        that failed midway, e.g. on a full disk, leaves nothing half-made)."""
+        if not self._closed:
+            atexit.unregister(self.close)
+        self._discard()
 
     def __enter__(self) -> Recorder:
         return self

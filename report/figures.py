@@ -9,7 +9,6 @@ temporary file and renamed, so an interrupted run leaves no half-written PNG.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -60,11 +59,22 @@ def _finish(fig, axes, plt, path: Path, xlabel: str | None = "time t [s]",
 
 
 def _save(fig, plt, path: Path) -> None:
-    """Save to a temporary file, then rename: never a half-written PNG under ``path``."""
+    """Save to a temporary file, then rename: never a half-written PNG under ``path``.
+
+    A file that cannot be written (a full disk, a directory in the figure's place) is
+    one line, :class:`~posforce.errors.PosforceError` (exit 1), and leaves no file; the
+    name's claim (:mod:`posforce.recording.paths`) goes with the rename.
+    """
+    from ..errors import PosforceError
+    from ..recording.paths import finish_output
+
     tmp = path.with_name(f".{path.name}.tmp")
     try:
         fig.savefig(tmp, dpi=120, format="png")
-        os.replace(tmp, path)
+        finish_output(tmp, path)
+    except OSError as exc:
+        raise PosforceError(f"cannot write the figure {path} "
+                            f"({exc.strerror or type(exc).__name__})") from None
     finally:
         plt.close(fig)
         tmp.unlink(missing_ok=True)

@@ -29,6 +29,7 @@ import pytest
 import rerun as rr
 
 from posforce.errors import RecordingError
+from posforce.recording.paths import partial_path
 from posforce.recording.reader import check_recording, read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -372,15 +373,16 @@ def test_sigint_stops_a_real_run_and_keeps_its_recording(tmp_path):
         start_new_session=True,  # its own session: the SIGINT below reaches it only
     )
     seen = tmp_path / "seen.rrd"  # the file as it was on disk just before the SIGINT
+    partial = partial_path(path)  # its name while it is written (renamed when closed)
     try:
         deadline = time.monotonic() + 300  # a guard against a hang, not a speed target
         # beyond the static data (~150 kB): segments on disk (a copy is taken at once and
         # read afterwards: reading the growing file itself takes longer than the run)
-        while not (path.exists() and path.stat().st_size > 1_000_000):
+        while not (partial.exists() and partial.stat().st_size > 1_000_000):
             assert proc.poll() is None, f"run ended before the SIGINT: {proc.communicate()}"
             assert time.monotonic() < deadline, "no segment recorded in time"
             time.sleep(0.01)
-        shutil.copyfile(path, seen)
+        shutil.copyfile(partial, seen)
         assert proc.poll() is None, f"run ended before the SIGINT: {proc.communicate()}"
         caught = _catches_sigint(proc.pid)
         assert caught in (True, None), "the run does not handle SIGINT"
@@ -538,7 +540,8 @@ def test_sigint_1_s_after_the_adaptive_recording_opens_keeps_series(tmp_path):
     path = tmp_path / "out" / "adaptive.rrd"
     code, stderr = _interrupt_when(
         [*_MODULE, "simulate", "--scenario", "interrupt.toml", "--out", "out", "--case",
-         "adaptive", "--no-figures"], tmp_path, lambda p: path.exists(), delay=1.0)
+         "adaptive", "--no-figures"], tmp_path, lambda p: partial_path(path).exists(),
+        delay=1.0)
     assert code == 130, (code, stderr)
     line = _one_line(stderr)
     assert "interrupted" in line, line

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from posforce.recording.paths import partial_path
 from posforce.recording.reader import read_recording
 from posforce.recording.sink import _HEADER, RecordingProcess, serve
 from posforce.recording.writer import open_recording
@@ -144,7 +145,7 @@ def test_a_command_killed_outright_leaves_its_recording_closed_by_the_recording_
     children: list[int] = []
     try:
         deadline = time.monotonic() + 300  # a guard against a hang, not a speed target
-        while not (path.exists() and path.stat().st_size > 0):
+        while not (partial_path(path).exists() and partial_path(path).stat().st_size > 0):
             assert proc.poll() is None, proc.communicate()
             assert time.monotonic() < deadline, "no recording in time"
             time.sleep(0.02)
