@@ -547,7 +547,8 @@ def main(argv: list[str] | None = None) -> int:
         command = args.command
         return args.func(args)
     except PosforceError as exc:
-        if is_interrupt(exc):  # e.g. a scenario check interrupted while it ran
+        if exc.exit_code != EXIT_INTERRUPTED and is_interrupt(exc):
+            # e.g. a scenario check interrupted while it ran (a SweepInterrupted says more)
             return _interrupted(command)
         if os.environ.get("POSFORCE_DEBUG"):
             raise
