@@ -12,40 +12,25 @@ Params  : adapt_Gamma (n_a x n_a)
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
-from numba import njit
 
-from .ports import Ports, block, f64, state_out
+from .ports import Law, ParamLayout, Ports, block, f64
 
 
-@njit(cache=True, _nrt=False)
-def adaptation_rate(Ys: np.ndarray, Gamma: np.ndarray,
-                    out: np.ndarray) -> None:
+def adaptation_rate(Ys, Gamma):
     """The adaptation law (36): a_hat_dot = -Gamma Y^T s (``Ys`` = Y^T s)."""
-    n = Ys.shape[0]
-    for i in range(n):
-        acc = 0.0
-        for j in range(n):
-            acc -= Gamma[i, j] * Ys[j]
-        out[i] = acc
+    return -ca.mtimes(Gamma, Ys)
 
 
-@njit(cache=True, _nrt=False)
-def projected(rate: np.ndarray, a_hat: np.ndarray, low: np.ndarray,
-              high: np.ndarray, out: np.ndarray) -> None:
+def projected(rate, a_hat, low, high):
     """The rate with the components frozen that sit at a bound and point outward."""
+    out = []
     for i in range(rate.shape[0]):
-        frozen = (a_hat[i] <= low[i] and rate[i] < 0) or (a_hat[i] >= high[i] and rate[i] > 0)
-        out[i] = 0.0 if frozen else rate[i]
-
-
-@njit(cache=True, _nrt=False)
-def adaptation_upd(t, x, u, P, dx):
-    """The adaptation block's update kernel: (36), projected if bounds are given."""
-    Gamma, bounded, low, high = P
-    adaptation_rate(u, Gamma, dx)
-    if bounded:
-        projected(dx, x, low, high, dx)
+        frozen = ca.logic_or(ca.logic_and(a_hat[i] <= low[i], rate[i] < 0),
+                             ca.logic_and(a_hat[i] >= high[i], rate[i] > 0))
+        out.append(ca.if_else(frozen, 0.0, rate[i]))
+    return ca.vertcat(*out)
 
 
 def adaptation_law(n_a: int, Gamma, projection=None, name: str = "adaptation"):
@@ -56,29 +41,18 @@ def adaptation_law(n_a: int, Gamma, projection=None, name: str = "adaptation"):
     projection : None, or (low, high) arrays of bounds for a_hat.
     """
     inp, out = Ports(("Ys", n_a)), Ports(("a_hat", n_a))
-    if projection is None:
-        lo = hi = np.zeros(n_a)
-    else:
+    if projection is not None:
         lo = f64(projection[0])
         hi = f64(projection[1])
         if lo.shape != (n_a,) or hi.shape != (n_a,) or np.any(lo >= hi):
             raise ValueError("projection: need low < high, one pair per estimated parameter")
-    bounded = projection is not None
+    layout = ParamLayout(("adapt_Gamma", (n_a, n_a)))
 
-    def pack(params):
-        return (f64(params["adapt_Gamma"]), bounded, lo, hi)
+    def upd(t, x, u, P):
+        rate = adaptation_rate(u, P["adapt_Gamma"])
+        return rate if projection is None else projected(rate, x, lo, hi)
 
-    def updfcn(t, x, u, params):
-        dx = np.empty(n_a)
-        adaptation_upd(float(t), f64(x), f64(u), pack(params), dx)
-        return dx
-
-    def outfcn(t, x, u, params):
-        y = np.empty(n_a)
-        state_out(float(t), f64(x), f64(u), pack(params), y)
-        return y
-
-    return block(updfcn, outfcn, name=name, inputs=inp.labels, outputs=out.labels,
+    law = Law.build("adaptation", n_a, inp.size, layout, lambda t, x, u, P: x, upd)
+    return block(law, name=name, inputs=inp.labels, outputs=out.labels,
                  states=[f"a_hat_state[{i}]" for i in range(n_a)],
-                 params={"adapt_Gamma": np.asarray(Gamma, float)},
-                 feedthrough=False, kernel=(state_out, adaptation_upd, pack))
+                 params={"adapt_Gamma": np.asarray(Gamma, float)}, feedthrough=False)

@@ -5,52 +5,37 @@
 States  : none
 Inputs  : u_p[4], u_f[k], q[7]
 Outputs : u[4] = (tau_l, tau_r, tau_1, tau_2)
+Params  : model_p (the controllers' model parameters)
 """
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
-from numba import njit
 
 from ..derivation import NumericModel
-from .kernels import fn, kernels, model_kernel
-from .ports import Ports, block, f64, vec
-
-EMPTY = np.zeros(0)
+from ..derivation.symbolic import casadi_model
+from .ports import Law, ParamLayout, Ports, block, vec
 
 
-@njit(cache=True, _nrt=False)
-def allocate(u_p: np.ndarray, u_f: np.ndarray, B1inv_JwT: np.ndarray,
-             out: np.ndarray) -> None:
+def allocate(u_p, u_f, B1inv_JwT):
     """The allocation (24): u = u_p - B1^-1 J_w^T u_f."""
-    n, k = B1inv_JwT.shape
-    for i in range(n):
-        acc = u_p[i]
-        for j in range(k):
-            acc -= B1inv_JwT[i, j] * u_f[j]
-        out[i] = acc
-
-
-@model_kernel
-def allocation_out(t, x, u, P, y):
-    """The allocation block's kernel: (24) with B1^-1 J_w^T of the controllers' model."""
-    ports, p, B1inv_JwT = P
-    i_up, i_uf, i_q = ports
-    fn.allocation_into(u[i_q[0]:i_q[1]], p, B1inv_JwT)
-    allocate(u[i_up[0]:i_up[1]], u[i_uf[0]:i_uf[1]], B1inv_JwT, y)
+    return u_p - ca.mtimes(B1inv_JwT, u_f)
 
 
 def allocation(model: NumericModel, name: str = "allocation"):
     """The allocation block (see the module docstring)."""
-    kern = kernels(model)
+    cm = casadi_model(model)
     k = len(model.inputs.constraint)
     inp = Ports(("u_p", 4), ("u_f", k), ("q", 7))
-    P = (inp.bounds(), f64(model.p), np.zeros((4, k)))  # the work matrix B1^-1 J_w^T
+    layout = ParamLayout(("model_p", (model.p.size,)))
 
-    def outfcn(t, x, u, params):
-        y = np.empty(4)
-        kern.allocation_out(float(t), EMPTY, f64(u), P, y)
-        return y
+    def out(t, x, u, P):
+        (B1inv_JwT,) = cm.call("allocation", u[inp["q"]], P["model_p"])
+        return allocate(u[inp["u_p"]], u[inp["u_f"]], B1inv_JwT)
 
-    return block(None, outfcn, name=name, inputs=inp.labels, outputs=vec("u", 4),
-                 feedthrough=True, kernel=(kern.allocation_out, None, lambda params: P))
+    law = Law.build("allocation", 0, inp.size, layout, out)
+    sys = block(law, name=name, inputs=inp.labels, outputs=vec("u", 4),
+                params={"model_p": np.asarray(model.p, dtype=float)}, feedthrough=True)
+    sys.model = model
+    return sys

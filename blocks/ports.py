@@ -1,15 +1,20 @@
-"""Port helpers shared by the blocks: vector signals are ``name[i]``, ports are named slices.
+"""Port and parameter helpers shared by the blocks; a block is a ``control.nlsys`` over
+``casadi.Function`` laws.
 
-A block declares its ports once, as :class:`Ports`; its functions read their inputs
-through the slices computed from that declaration (``u[inp["q"]]``), never through
-literal offsets, so changing a port list cannot silently shift another.
+A block declares its ports once, as :class:`Ports` (vector signals are ``name[i]``),
+and its parameters once, as a :class:`ParamLayout` (python-control's parameter names
+and shapes): its laws read inputs through the named slices (``u[inp["q"]]``) and
+parameters by name, never through literal offsets.  Every block's law is a
+``casadi.Function`` of ``(t, x, u, p)`` (``p`` the block's parameters laid end to end
+by its layout); the block's ``updfcn``/``outfcn`` evaluate those Functions, and the
+engine (:mod:`posforce.simulation.engine`) composes the same Functions into one.
 """
 
 from __future__ import annotations
 
+import casadi as ca
 import control as ct
 import numpy as np
-from numba import njit
 
 
 def vec(name: str, n: int) -> list[str]:
@@ -47,19 +52,88 @@ class Ports:
     def __iter__(self):
         return iter(self.slices)
 
-    def bounds(self) -> tuple[tuple[int, int], ...]:
-        """(start, stop) of every port in declaration order: how a compiled kernel
-        (:mod:`posforce.blocks.kernels`) receives the slices, unpacked by port name."""
-        return tuple((s.start, s.stop) for s in self.slices.values())
+    def split(self, v) -> dict:
+        """The ports of the vector ``v`` (numeric or symbolic) by name."""
+        return {name: v[s] for name, s in self.slices.items()}
 
     def __repr__(self) -> str:
         inner = ", ".join(f"{k}[{s.stop - s.start}]" for k, s in self.slices.items())
         return f"Ports({inner})"
 
 
+class ParamLayout:
+    """A block's parameters laid end to end in one vector, by name and shape.
+
+    ``ParamLayout(("pos_Kp", (3, 3)), ("model_p", (13,)))``: matrices row-major.
+    :meth:`flat` is the numeric vector of a python-control parameter dict,
+    :meth:`symbols` the named (reshaped) pieces of a symbolic vector.
+    """
+
+    def __init__(self, *declaration: tuple[str, tuple[int, ...]]) -> None:
+        self.shapes: dict[str, tuple[int, ...]] = {}
+        self.slices: dict[str, slice] = {}
+        offset = 0
+        for name, shape in declaration:
+            shape = tuple(int(n) for n in shape)
+            size = int(np.prod(shape)) if shape else 1
+            self.shapes[name] = shape
+            self.slices[name] = slice(offset, offset + size)
+            offset += size
+        self.size = offset
+
+    def flat(self, params: dict) -> np.ndarray:
+        """The parameter vector of ``params`` (ValueError naming a value of another shape)."""
+        out = np.empty(self.size)
+        for name, shape in self.shapes.items():
+            value = np.asarray(params[name], dtype=float)
+            size = self.slices[name].stop - self.slices[name].start
+            if value.size != size:
+                raise ValueError(f"parameter {name}: {value.size} values, expected shape "
+                                 f"{shape}")
+            out[self.slices[name]] = value.ravel()
+        return out
+
+    def symbols(self, p) -> dict:
+        """The named parameters of the symbolic (or numeric) vector ``p``, reshaped."""
+        out = {}
+        for name, shape in self.shapes.items():
+            piece = p[self.slices[name]]
+            if len(shape) == 2:
+                piece = ca.reshape(piece, shape[1], shape[0]).T  # row-major
+            out[name] = piece
+        return out
+
+
+class Law:
+    """A block's laws as ``casadi.Function``: ``out(t, x, u, p) -> y`` and, with states,
+    ``upd(t, x, u, p) -> dx``, with ``p`` laid out by ``layout``."""
+
+    def __init__(self, out: ca.Function, upd: ca.Function | None, layout: ParamLayout):
+        self.out, self.upd, self.layout = out, upd, layout
+
+    @classmethod
+    def build(cls, name: str, nx: int, nu: int, layout: ParamLayout, out_expr, upd_expr=None
+              ) -> Law:
+        """The Functions of the expressions ``out_expr(t, x, u, P)`` (and ``upd_expr``) on SX
+        symbols, ``P`` the named parameters (:meth:`ParamLayout.symbols`)."""
+        t, x, u = ca.SX.sym("t"), ca.SX.sym("x", nx), ca.SX.sym("u", nu)
+        p = ca.SX.sym("p", layout.size)
+        P = layout.symbols(p)
+        args, names = [t, x, u, p], ["t", "x", "u", "p"]
+        out = ca.Function(f"{name}_out", args, [ca.vec(out_expr(t, x, u, P))], names, ["y"])
+        upd = None
+        if upd_expr is not None:
+            upd = ca.Function(f"{name}_upd", args, [ca.vec(upd_expr(t, x, u, P))], names,
+                              ["dx"])
+        return cls(out, upd, layout)
+
+
+def _numeric(value) -> np.ndarray:
+    return np.asarray(value, dtype=float).ravel()
+
+
 def block(
-    updfcn,
-    outfcn,
+    law: Law,
     *,
     name: str,
     inputs: list[str],
@@ -67,31 +141,30 @@ def block(
     states: list[str] | int | None = None,
     params: dict | None = None,
     feedthrough: bool,
-    kernel: tuple | None = None,
 ) -> ct.NonlinearIOSystem:
-    """A ``control.nlsys`` that also declares whether its outputs depend on its inputs.
+    """A ``control.nlsys`` whose update and output functions evaluate the block's ``law``.
 
     ``feedthrough`` is what the diagram evaluator (:mod:`posforce.simulation.evaluate`) uses
     to order the blocks; a block declared without feedthrough must compute its
-    outputs from (t, x) only.  ``kernel = (out, upd, pack)``: the block's compiled
-    kernels ``out(t, x, u, P, y)`` and ``upd(t, x, u, P, dx)`` (None without states),
-    which write the outputs into ``y`` (the state derivative into ``dx``) and which its
-    own ``outfcn``/``updfcn`` call with fresh arrays, and ``pack(params) -> P`` (see
-    :mod:`posforce.blocks.kernels`); the compiled engine runs only blocks that have one.
+    outputs from (t, x) only.  The engine composes ``sys.law`` (:class:`Law`) of every
+    block into one Function.
     """
+    layout = law.layout
+
+    def outfcn(t, x, u, params):
+        return _numeric(law.out(float(t), _numeric(x), _numeric(u), layout.flat(params)))
+
+    updfcn = None
+    if law.upd is not None:
+        def updfcn(t, x, u, params):
+            return _numeric(law.upd(float(t), _numeric(x), _numeric(u), layout.flat(params)))
+
     kwargs = {"states": states} if updfcn is not None else {}
     sys = ct.nlsys(updfcn, outfcn, inputs=inputs, outputs=outputs, params=params or {},
                    name=name, **kwargs)
     sys.feedthrough = feedthrough
-    sys.kernel = kernel
+    sys.law = law
     return sys
-
-
-@njit(cache=True, _nrt=False)
-def state_out(t, x, u, P, y):
-    """The output kernel of a block whose output is its state (adaptation, sensor)."""
-    for i in range(x.shape[0]):
-        y[i] = x[i]
 
 
 def as_matrix(value, n: int) -> np.ndarray:
@@ -113,5 +186,8 @@ def index(idx) -> slice | np.ndarray:
 
 
 def f64(value) -> np.ndarray:
-    """A C-contiguous float64 array (what the compiled kernels are specialized for)."""
+    """A C-contiguous float64 array."""
     return np.ascontiguousarray(value, dtype=np.float64)
+
+
+__all__ = ["Law", "ParamLayout", "Ports", "as_matrix", "block", "f64", "index", "vec"]

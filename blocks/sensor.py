@@ -13,43 +13,19 @@ Params  : sensor_tau
 
 from __future__ import annotations
 
-import numpy as np
-from numba import njit
-
-from .ports import block, f64, state_out, vec
+from .ports import Law, ParamLayout, block, vec
 
 
-@njit(cache=True, _nrt=False)
-def sensor_rate(lambda_h: np.ndarray, lambda_meas: np.ndarray, tau: float,
-                out: np.ndarray) -> None:
+def sensor_rate(lambda_h, lambda_meas, tau):
     """The sensor's lag: lambda_meas_dot = (lambda_h - lambda_meas) / tau."""
-    for i in range(lambda_h.shape[0]):
-        out[i] = (lambda_h[i] - lambda_meas[i]) / tau
-
-
-@njit(cache=True, _nrt=False)
-def sensor_upd(t, x, u, P, dx):
-    """The sensor block's update kernel: :func:`sensor_rate`."""
-    sensor_rate(u, x, P[0], dx)
+    return (lambda_h - lambda_meas) / tau
 
 
 def force_sensor(k: int = 1, tau: float = 1e-3, name: str = "sensor"):
     """The force-sensor block (see the module docstring)."""
-
-    def pack(params):
-        return (float(params["sensor_tau"]),)
-
-    def updfcn(t, x, u, params):
-        dx = np.empty(k)
-        sensor_upd(float(t), f64(x), f64(u), pack(params), dx)
-        return dx
-
-    def outfcn(t, x, u, params):
-        y = np.empty(k)
-        state_out(float(t), f64(x), f64(u), pack(params), y)
-        return y
-
-    return block(updfcn, outfcn, name=name, inputs=vec("lambda_h", k),
-                 outputs=vec("lambda_meas", k), states=vec("lambda_meas_state", k),
-                 params={"sensor_tau": float(tau)}, feedthrough=False,
-                 kernel=(state_out, sensor_upd, pack))
+    law = Law.build("sensor", k, k, ParamLayout(("sensor_tau", ())),
+                    lambda t, x, u, P: x,
+                    lambda t, x, u, P: sensor_rate(u, x, P["sensor_tau"]))
+    return block(law, name=name, inputs=vec("lambda_h", k), outputs=vec("lambda_meas", k),
+                 states=vec("lambda_meas_state", k), params={"sensor_tau": float(tau)},
+                 feedthrough=False)

@@ -1,389 +1,370 @@
-"""The compiled engine: one numba right-hand side for a whole block diagram.
+"""The engine: the whole block diagram as one CasADi Function, integrated by SUNDIALS.
 
 From the interconnected system's connection map and the blocks' declared
-feedthrough (the schedule :class:`~posforce.simulation.evaluate.CompiledDiagram`
-computes), :func:`compiled_engine` writes one module into the cache directory of
-the generated code: a right-hand side that calls every block's compiled kernel
-(:mod:`posforce.blocks.kernels`) in schedule order, an output function of all
-block outputs, the tracing of the recorded signals (with the Lyapunov function and
-the drawing points) and the compiled integrators, Dormand-Prince
-(:mod:`posforce.simulation.engine_rk45`) and BDF (:mod:`posforce.simulation.engine_bdf`),
-each ``njit(cache=True)``.  Nothing in
-the right-hand side allocates: every kernel writes into the array it is given (a
-block's outputs into the engine's work array ``W``, its state derivative into
-``dx``), with the blocks' own work arrays in their parameter tuples, which
-``unpack(theta)`` builds once per integration chunk.  The file's
-name is a hash of its text, so numba's cache beside it is reused by every later
-process and invalidated by any change of the diagram's structure, a block or the
-model.  Parameter values are arguments (the blocks' ``kernel_pack`` of the merged
-python-control parameters), not constants: new gains do not recompile.
+feedthrough (the schedule of :class:`~posforce.simulation.evaluate.CompiledDiagram`),
+:class:`Engine` composes every block's law (``sys.law``, :class:`posforce.blocks.ports.Law`)
+on SX symbols into
 
-A diagram with a block that has no kernel (a user's own Python block) has no
-compiled engine: :func:`compiled_engine` raises :class:`NoKernel` naming it.
+* ``rhs(t, x, theta) -> dx``, the closed loop's state derivative, and its Jacobian,
+* ``outputs(t, x, theta) -> (y, V, points)``: all block outputs, the Lyapunov function
+  V of (27)/(37) with the true model and the drawing points (what the tracer records),
+* ``monitor(t, x, theta) -> (m, m_dot)``: the signals whose peaks a run reports
+  (:data:`MONITORED`) and their time derivatives, dm/dt = dm/dx f + dm/dt (the peaks
+  are located where m_dot vanishes, :mod:`posforce.simulation.runner`),
+
+with ``theta`` the flat vector of all blocks' parameters in a named layout
+(:attr:`Engine.layout`: new gains are new values, nothing is built again).  CasADi
+writes C for the four Functions; the system's C compiler (``$CC``, else ``cc`` or
+``gcc`` on PATH) builds a shared library in the cache directory whose name is the
+hash of that C text (so a changed law, block, diagram or model is a new library and
+an old one is never loaded), and ``casadi.external`` loads it.  Without a compiler
+the same Functions run on CasADi's SX virtual machine (one line says so).
+
+Integration (:meth:`Engine.integrator`): CVODES through ``casadi.integrator`` over an
+interval [t0, t0 + H] in the normalized time tau = (t - t0) / H, so one integrator
+serves every interval with the same relative output points; its ``p`` is
+``(theta, t0, H)``.
 """
 
 from __future__ import annotations
 
 import hashlib
-import inspect
-import textwrap
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
 
+import casadi as ca
 import numpy as np
 
-from ..blocks.kernels import kernels
+from ..blocks.ports import ParamLayout
 from ..derivation import cache, codegen
-from . import engine_bdf, engine_rk45
+from ..derivation.symbolic import casadi_model
+from ..errors import IntegrationError
 from .diagram import Diagram
 from .evaluate import CompiledDiagram
 
 #: the drawing points the tracer records (names of the model's ``drawing`` outputs)
 DRAWING = ("centre", "base", "hinge", "tip", "wheel_left", "wheel_right")
+#: the signals whose peaks (or extremes) the summary reports, by the name of the
+#: output that carries them (e_lambda is lambda_h - lambda_d, :func:`monitored`)
+MONITORED = ("e", "e_lambda", "phi", "u", "u_f", "a_hat")
+#: the Functions of the engine's library
+FUNCTIONS = ("rhs", "jac_rhs", "outputs", "monitor")
+#: the C compiler's flags for every Function's file, and its optimization level: the
+#: right-hand side and the outputs, evaluated most, at -O2; the Jacobian (ten times the
+#: right-hand side's code, evaluated once every few steps by BDF) and the monitored
+#: signals' derivatives at -O0, where gcc takes seconds instead of half a minute
+CFLAGS = ("-fPIC",)
+OPTIMIZE = {"rhs": ("-O2",), "outputs": ("-O2",), "jac_rhs": ("-O0",), "monitor": ("-O0",)}
 
 
-class NoKernel(Exception):
-    """A block of the diagram has no compiled kernel (its name is the message)."""
+class NoLaw(Exception):
+    """A block of the diagram has no CasADi law (a user's own Python block; its name is
+    the message)."""
 
 
-def _ref(func) -> tuple[str, str]:
-    py = getattr(func, "py_func", None)
-    if py is None:
-        raise TypeError(f"{func!r} is not a numba dispatcher")
-    return py.__module__, py.__name__
+def compiler() -> str | None:
+    """The C compiler the engine uses: ``$CC``, else ``cc`` or ``gcc`` on PATH, else None."""
+    env = os.environ.get("CC")
+    if env:
+        return shutil.which(env)
+    for name in ("cc", "gcc"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
 
 
-def _gather(idx: np.ndarray, name: str, consts: list[str]) -> str:
-    """Source of ``y[idx]``: a slice where the indices are a run, else a constant array."""
-    if idx.size == 0:
-        return "EMPTY"
-    if np.all(np.diff(idx) == 1):
-        return f"y[{int(idx[0])}:{int(idx[-1]) + 1}]"
-    line = f"{name} = np.array({idx.tolist()!r}, dtype=np.int64)"
-    if line not in consts:  # the rhs and the output function gather the same inputs
-        consts.append(line)
-    return f"y[{name}]"
+def _notice(message: str) -> None:
+    print(f"posforce: {message}", file=sys.stderr, flush=True)
 
 
-class ParameterLayout:
-    """Where the blocks' parameters live: floats in one flat array, the rest in the text.
-
-    A block's ``pack(params)`` is a tuple of port bounds, flags, index arrays and
-    float arrays or scalars (gains, the model's parameter vector, the plant's memo
-    and the reference's warm start).  The float data of all blocks is laid end to end
-    in ``theta`` (float64); the engine's text rebuilds each block's tuple from views
-    of ``theta`` and from the structure, written as literals and constant arrays:
-    ``source[i]`` is block i's tuple as source.  A call from Python then passes two
-    flat arrays (no nested tuple to type), and new gains are new values in ``theta``,
-    not a new text (no recompilation).
-    """
-
-    def __init__(self, packs: list[tuple], consts: list[str]):
-        self.size = 0
-        self._consts = consts
-        self._const_names: dict[str, str] = {}
-        self.source = [self._walk(P) for P in packs]
-        self.structure = self._structure(packs)
-
-    def _walk(self, item) -> str:
-        if isinstance(item, tuple):
-            return "(" + "".join(f"{self._walk(v)}, " for v in item) + ")"
-        if isinstance(item, (bool, np.bool_)):
-            return repr(bool(item))
-        if isinstance(item, (int, np.integer)):
-            return repr(int(item))
-        if isinstance(item, (float, np.floating)):
-            self.size += 1
-            return f"theta[{self.size - 1}]"
-        if isinstance(item, np.ndarray) and item.dtype == np.float64:
-            a, self.size = self.size, self.size + item.size
-            view = f"theta[{a}:{self.size}]"
-            return view if item.ndim == 1 else f"{view}.reshape({item.shape!r})"
-        if isinstance(item, np.ndarray) and item.dtype.kind in "iub":
-            text = f"np.array({item.tolist()!r}, dtype=np.{item.dtype.name})"
-            if text not in self._const_names:
-                self._const_names[text] = f"S{len(self._const_names)}"
-                self._consts.append(f"{self._const_names[text]} = {text}")
-            return self._const_names[text]
-        raise TypeError(f"a kernel parameter of type {type(item).__name__} "
-                        f"({getattr(item, 'dtype', '')}) has no place in the engine")
-
-    @staticmethod
-    def _structure(packs) -> list:
-        """Everything but the float values: what a new ``theta`` must not change."""
-
-        def shape(item):
-            if isinstance(item, tuple):
-                return tuple(shape(v) for v in item)
-            if isinstance(item, np.ndarray):
-                if item.dtype == np.float64:
-                    return ("f64", item.shape)
-                return (item.dtype.name, item.shape, item.tobytes())
-            if isinstance(item, (float, np.floating)):
-                return "float"
-            return (type(item).__name__, item)
-
-        return [shape(P) for P in packs]
-
-    def theta(self, packs: list[tuple]) -> np.ndarray:
-        """The flat array of the float data of ``packs`` (of the same structure)."""
-        if self._structure(packs) != self.structure:
-            raise ValueError("the blocks' parameters changed structure (a shape, a flag "
-                             "or an index): build a new engine")
-        out: list[np.ndarray] = []
-
-        def walk(item):
-            if isinstance(item, tuple):
-                for v in item:
-                    walk(v)
-            elif isinstance(item, np.ndarray) and item.dtype == np.float64:
-                out.append(item.ravel())
-            elif isinstance(item, (float, np.floating)) and not isinstance(item, bool):
-                out.append(np.array([float(item)]))
-
-        for P in packs:
-            walk(P)
-        theta = np.concatenate(out) if out else np.zeros(0)
-        assert theta.size == self.size
-        return np.ascontiguousarray(theta, dtype=np.float64)
+def diagram_layout(compiled: CompiledDiagram) -> ParamLayout:
+    """The named layout of all blocks' parameters (each name once, in block order)."""
+    decl: dict[str, tuple] = {}
+    for b in compiled.blocks:
+        layout = b["sys"].law.layout
+        for name, shape in layout.shapes.items():
+            if name in decl and decl[name] != shape:
+                raise ValueError(f"parameter {name}: shape {shape} in block {b['name']}, "
+                                 f"{decl[name]} elsewhere")
+            decl.setdefault(name, shape)
+    return ParamLayout(*decl.items())
 
 
-def parameter_layout(packs: list[tuple], consts: list[str]) -> ParameterLayout:
-    """The :class:`ParameterLayout` of the blocks' parameter tuples (constants go to
-    ``consts``, as source lines)."""
-    return ParameterLayout(packs, consts)
+def monitored(y, idx: dict) -> dict:
+    """The monitored signals (:data:`MONITORED`) from all outputs ``y`` (by index)."""
+    def pick(name):
+        return ca.vertcat(*[y[int(i)] for i in idx[name]]) if name in idx else ca.SX(0, 1)
+
+    return {"e": pick("e"), "e_lambda": pick("lambda_h") - pick("lambda_d"),
+            "phi": pick("phi"), "u": pick("u"), "u_f": pick("u_f"), "a_hat": pick("a_hat")}
 
 
-def engine_source(diagram: Diagram, compiled: CompiledDiagram
-                  ) -> tuple[str, list, ParameterLayout]:
-    """The engine module's text, the blocks' ``pack`` functions (system order) and the
-    layout of their parameters in the flat array ``theta``."""
-    subs = compiled.system.syslist
-    missing = [s.name for s in subs if getattr(s, "kernel", None) is None]
-    if missing:
-        raise NoKernel(", ".join(missing))
-    imports: dict[tuple[str, str], str] = {}
-
-    def alias(func, key: tuple[str, str] | None = None) -> str:
-        key = key or _ref(func)
-        if key not in imports:
-            imports[key] = f"k{len(imports)}_{key[1]}"
-        return imports[key]
-
-    consts: list[str] = []
-    # the work array W: all outputs y first, then the inputs of each block whose inputs
-    # are not one run of y, gathered
-    inputs_at: dict[int, int] = {}
-    work_size = compiled.n_outputs
-    for i, b in enumerate(compiled.blocks):
-        if _gather(b["in"], f"IN{i}", consts).startswith("y[IN"):
-            inputs_at[i] = work_size
-            work_size += b["in"].size
-
-    def gather(i: int) -> tuple[list[str], str]:
-        """Lines that gather block i's inputs from y, and the array that holds them."""
-        src = _gather(compiled.blocks[i]["in"], f"IN{i}", consts)
-        if i not in inputs_at:
-            return [], src
-        a, n = inputs_at[i], compiled.blocks[i]["in"].size
-        return ([f"    u{i} = W[{a}:{a + n}]", f"    for j in range({n}):",
-                 f"        u{i}[j] = {src[:-1]}[j]]"], f"u{i}")
-
-    def block_lines(order: list[int], with_updates: bool) -> list[str]:
-        lines, updates = [], []
-        for i in order:
-            b = compiled.blocks[i]
-            out, upd, _ = b["sys"].kernel
-            xs = b["x"]
-            xv = f"x[{xs.start}:{xs.stop}]" if xs.stop > xs.start else "EMPTY"
-            pre, u = gather(i)
-            lines += pre
-            ys = b["y"]
-            u_out = u if b["feedthrough"] else "EMPTY"
-            lines.append(f"    {alias(out)}(t, {xv}, {u_out}, P{i}, y[{ys.start}:{ys.stop}])")
-            if with_updates and upd is not None:
-                updates.append(f"    {alias(upd)}(t, {xv}, {u}, P{i}, dx[{xs.start}:{xs.stop}])")
-        return lines + updates
-
-    # the blocks' parameters: floats are views of the flat array theta, the structure
-    # (port bounds, index arrays, flags, shapes) is written into the text; unpack builds
-    # the blocks' tuples once (a reshape costs more than a small kernel's arithmetic)
-    packs = [s.kernel[2] for s in subs]
-    layout = parameter_layout([pack(compiled.params) for pack in packs], consts)
-    n_blocks = len(subs)
-    everyone = ", ".join(f"P{i}" for i in range(n_blocks)) + ("," if n_blocks == 1 else "")
-    unpack = (["def unpack(theta):"] + [f"    P{i} = {layout.source[i]}" for i in range(n_blocks)]
-              + [f"    return ({everyone})"])
-    n_x = compiled.system.nstates
-    rhs = (["def rhs_into(t, x, PP, W, dx):", f"    {everyone} = PP",
-            f"    y = W[0:{compiled.n_outputs}]"]
-           + block_lines(compiled.rhs_order, True)
-           + ["", "", "rhs_into = njit(cache=True, _nrt=False)(rhs_into)", "", "",
-              "def rhs(t, x, theta, W):", f"    dx = np.empty({n_x})",
-              "    rhs_into(t, x, unpack(theta), W, dx)", "    return dx"])
-    outputs = (["def outputs_into(t, x, PP, W):", f"    {everyone} = PP",
-                f"    y = W[0:{compiled.n_outputs}]"]
-               + block_lines(compiled.order, False)
-               + ["", "", "outputs_into = njit(cache=True, _nrt=False)(outputs_into)", "", "",
-                  "def outputs(t, x, theta, W):",
-                  "    outputs_into(t, x, unpack(theta), W)",
-                  f"    return W[0:{compiled.n_outputs}].copy()"])
-
-    # the tracer: all outputs, V of (27)/(37) with the true model, the drawing points
-    idx = compiled.signal_index()
-    kern = kernels(diagram.model)
-    lyap = alias(kern.lyapunov_at)
-    drawing = alias(None, (diagram.model.jit.__name__, "drawing"))
-    adaptive = "a_hat" in idx
-    q_i, s_i, e_i = (idx[k] for k in ("q", "s", "e"))
-    a_i = idx["a_hat"] if adaptive else np.zeros(0, dtype=int)
-    trace = [
-        "def trace(ts, xs, theta, W, Kp, a_true, Gamma_inv, p):",
-        "    PP = unpack(theta)",
-        "    n = ts.shape[0]",
-        f"    Y = np.empty((n, {compiled.n_outputs}))",
-        "    V = np.empty(n)",
-        f"    pts = np.empty((n, {len(DRAWING)}, 3))",
-        "    for j in range(n):",
-        "        outputs_into(ts[j], np.ascontiguousarray(xs[j]), PP, W)",
-        f"        y = W[0:{compiled.n_outputs}]",
-        "        Y[j] = y",
-        f"        q = np.ascontiguousarray({_gather(q_i, 'TQ', consts)})",
-        f"        at = {_gather(a_i, 'TA', consts)} - a_true" if adaptive else
-        "        at = np.zeros(0)",
-        f"        V[j] = {lyap}(q, np.ascontiguousarray({_gather(s_i, 'TS', consts)}), "
-        f"np.ascontiguousarray({_gather(e_i, 'TE', consts)}), Kp, at, Gamma_inv, p)",
-        f"        points = {drawing}(q, p)",
-        f"        for m in range({len(DRAWING)}):",
-        "            pts[j, m] = points[m]",
-        "    return Y, V, pts",
-    ]
-    advance = [
-        "def advance(state, y, f, K, t_bound, t_stop, max_steps, rtol, atol, max_state, budget,",
-        "            theta, W, grid, out_y, peak_t, peak_y):",
-        '    """rk45_advance with the blocks\' tuples unpacked once per chunk."""',
-        "    return rk45_advance(state, y, f, K, t_bound, t_stop, max_steps, rtol, atol,",
-        "                        max_state, budget, unpack(theta), W, grid, out_y, peak_t,",
-        "                        peak_y)",
-    ]
-    advance_bdf = [
-        "def advance_bdf(state, y, f, K, M, t_bound, t_stop, max_steps, rtol, atol, max_state,",
-        "                budget, theta, W, grid, out_y, peak_t, peak_y):",
-        '    """bdf_advance with the blocks\' tuples unpacked once per chunk."""',
-        "    return bdf_advance(state, y, f, K, M, t_bound, t_stop, max_steps, rtol, atol,",
-        "                       max_state, budget, unpack(theta), W, grid, out_y, peak_t,",
-        "                       peak_y)",
-    ]
-    T = engine_rk45.TABLEAU
-    rk = [f"TABLEAU_{k} = np.array({v.tolist()!r}, dtype=np.float64)" for k, v in T.items()]
-    rk += [f"{k} = {getattr(engine_rk45, k)!r}" for k in
-           ("RUNNING", "DONE", "STEP_TOO_SMALL", "DIVERGED", "BUDGET", "SAFETY", "MIN_FACTOR",
-            "MAX_FACTOR", "ERROR_EXPONENT", "INITIAL_ORDER", "K_ROWS")]
-    rk += [f"BDF_{k} = np.array({v.tolist()!r}, dtype=np.float64)"
-           for k, v in engine_bdf.BDF_COEFFICIENTS.items()]
-    rk += [f"{k} = {getattr(engine_bdf, k)!r}" for k in
-           ("MAX_ORDER", "NEWTON_MAXITER", "BDF_MIN_FACTOR", "BDF_MAX_FACTOR", "EPS",
-            "NUM_JAC_DIFF_REJECT", "NUM_JAC_DIFF_SMALL", "NUM_JAC_DIFF_BIG",
-            "NUM_JAC_MIN_FACTOR", "NUM_JAC_FACTOR_INCREASE", "NUM_JAC_FACTOR_DECREASE",
-            "BDF_K_ROWS", "BDF_M_ROWS", "BDF_STATE_SIZE")]
-    rk_src = []
-    for func in engine_rk45.TEMPLATES + engine_bdf.TEMPLATES:
-        inline = ", inline='always'" if func.__name__ in engine_bdf.INLINE else ""
-        rk_src += ["", "", textwrap.dedent(inspect.getsource(func)),
-                   f"{func.__name__} = njit(cache=True, _nrt=False{inline})({func.__name__})"]
-
-    head = ['"""Generated by posforce.simulation.engine -- do not edit.', "",
-            f"Diagram {compiled.system.name}: blocks "
-            f"{', '.join(compiled.blocks[i]['name'] for i in compiled.order)}.", '"""', "",
-            "import numpy as np", "from numba import njit", ""]
-    head += [f"from {m} import {n} as {a}" for (m, n), a in imports.items()]
-    text = "\n".join(
-        head + ["", "EMPTY = np.zeros(0)", f"WORK_SIZE = {work_size}"] + consts + rk
-        + ["", ""] + unpack + ["", "", "unpack = njit(cache=True)(unpack)", "", ""] + rhs
-        + ["", "", "rhs = njit(cache=True)(rhs)", "", ""] + outputs
-        + ["", "", "outputs = njit(cache=True)(outputs)", "", ""] + trace
-        + ["", "", "trace = njit(cache=True)(trace)"] + rk_src
-        + ["", ""] + advance + ["", "", "advance = njit(cache=True)(advance)"]
-        + ["", ""] + advance_bdf + ["", "", "advance_bdf = njit(cache=True)(advance_bdf)"]) + "\n"
-    return text, packs, layout
-
-
-class CompiledEngine:
-    """The compiled engine of one diagram (see the module docstring).
+class Engine:
+    """The engine of one diagram (see the module docstring).
 
     Attributes
     ----------
-    module : the generated, compiled module (``unpack``, ``rhs_into``, ``rhs``,
-        ``outputs``, ``trace``, ``rk45_advance``, ``advance``, ``bdf_advance``,
-        ``advance_bdf``).
-    theta : the float data of the blocks' kernel parameters, flat (see
-        :class:`ParameterLayout`); :meth:`set_params` refills it.
-    nfev : right-hand-side evaluations through :meth:`rhs` and the integrator.
+    layout : the named layout of ``theta`` (python-control's parameter names).
+    theta : the parameter values of the diagram, flat; :meth:`set_params` refills it.
+    sx : the SX Functions (``rhs``, ``jac_rhs``, ``outputs``, ``monitor``).
+    fn : what runs: the compiled library's Functions, or ``sx`` on the virtual machine.
+    backend : ``"C"`` (compiled, ``library`` its path) or ``"VM"``.
+    monitor_slices : the monitored signals' rows of ``monitor``'s outputs, by name.
     """
 
-    def __init__(self, diagram: Diagram, compiled: CompiledDiagram):
-        from ..blocks.ports import as_matrix
-
+    def __init__(self, diagram: Diagram, compiled: CompiledDiagram | None = None, *,
+                 use_compiler: bool | None = None):
         self.diagram = diagram
-        self.compiled = compiled
-        text, packs, layout = engine_source(diagram, compiled)
-        digest = hashlib.sha256(text.encode()).hexdigest()[:20]
-        path = codegen.cache_dir() / f"engine_{digest}.py"
-        if not path.exists() or path.read_text() != text:
-            cache.write_generated(path, text)
-        self.path = path
-        self.module = cache.load_generated(path)
-        self._packs = packs
-        self.layout = layout
-        self.theta = layout.theta([pack(compiled.params) for pack in packs])
-        self._rhs = self.module.rhs
-        #: the engine's work array: all block outputs, then the gathered inputs
-        self.work = np.zeros(self.module.WORK_SIZE)
-        self.nfev = 0
-        self.budget = np.inf
-        g = diagram.scenario.gains
-        na = len(diagram.a_true)
-        self._trace_args = (
-            np.ascontiguousarray(as_matrix(g.Kp, 3), dtype=np.float64),
-            np.ascontiguousarray(diagram.a_true, dtype=np.float64),
-            np.ascontiguousarray(np.linalg.inv(as_matrix(g.Gamma, na)) if na
-                                 else np.zeros((0, 0)), dtype=np.float64),
-            np.ascontiguousarray(diagram.model.p, dtype=np.float64))
+        self.compiled = compiled = compiled or CompiledDiagram(diagram.system)
+        missing = [b["name"] for b in compiled.blocks if getattr(b["sys"], "law", None) is None]
+        if missing:
+            raise NoLaw(", ".join(missing))
+        self.layout = diagram_layout(compiled)
+        self.theta = self.layout.flat(compiled.params)
         self.idx = compiled.signal_index()
+        self.nx = int(compiled.system.nstates)
+        self.n_outputs = compiled.n_outputs
+        self._build_sx()
+        self.library: Path | None = None
+        cc = compiler() if use_compiler in (None, True) else None
+        if cc is None:
+            if use_compiler is None:
+                _notice("no C compiler on PATH: the engine runs on CasADi's virtual machine")
+            self.fn, self.backend = self.sx, "VM"
+        else:
+            self.fn, self.backend = self._compile(cc), "C"
+        self._integrators: dict = {}
+        self._map: dict = {}
 
+    # ------------------------------------------------------------------ composing
+    def _build_sx(self) -> None:
+        c = self.compiled
+        t, x = ca.SX.sym("t"), ca.SX.sym("x", self.nx)
+        theta = ca.SX.sym("theta", self.layout.size)
+        named = {n: theta[s] for n, s in self.layout.slices.items()}
+        y: list = [None] * c.n_outputs
+        dx: list = [None] * self.nx
+
+        def block_p(b):
+            names = list(b["sys"].law.layout.shapes)
+            return ca.vertcat(*[named[n] for n in names]) if names else ca.SX(0, 1)
+
+        def gather(b):
+            return ca.vertcat(*[y[int(j)] for j in b["in"]]) if b["in"].size else ca.SX(0, 1)
+
+        for i in c.order:
+            b = c.blocks[i]
+            law = b["sys"].law
+            xs = x[b["x"]] if b["x"].stop > b["x"].start else ca.SX(0, 1)
+            u = gather(b) if b["feedthrough"] else ca.SX.zeros(b["in"].size)
+            out = law.out(t, xs, u, block_p(b))
+            for n, j in enumerate(range(b["y"].start, b["y"].stop)):
+                y[j] = out[n]
+        for b in c.blocks:
+            law = b["sys"].law
+            if law.upd is None:
+                continue
+            xs = x[b["x"]]
+            d = law.upd(t, xs, gather(b), block_p(b))
+            for n, j in enumerate(range(b["x"].start, b["x"].stop)):
+                dx[j] = d[n]
+        f = ca.vertcat(*dx)
+        yv = ca.vertcat(*y)
+        V, points = self._tracer_terms(yv, named)
+        m = monitored(yv, self.idx)
+        self.monitor_slices: dict[str, slice] = {}
+        at = 0
+        for name in MONITORED:
+            self.monitor_slices[name] = slice(at, at + m[name].shape[0])
+            at += m[name].shape[0]
+        mv = ca.vertcat(*[m[n] for n in MONITORED])
+        mdot = ca.mtimes(ca.jacobian(mv, x), f) + ca.jacobian(mv, t)
+        args, names = [t, x, theta], ["t", "x", "theta"]
+        rhs = ca.Function("rhs", args, [f], names, ["dx"])
+        self.sx = {
+            "rhs": rhs,
+            "jac_rhs": rhs.jacobian(),
+            "outputs": ca.Function("outputs", args, [yv, V, points], names,
+                                   ["y", "V", "points"]),
+            "monitor": ca.Function("monitor", args, [mv, mdot], names, ["m", "mdot"]),
+        }
+        self.n_monitored = at
+        self._sym = (t, x, theta, f)
+
+    def _tracer_terms(self, y, named):
+        """V of (27)/(37) with the true (plant) model and the drawing points."""
+        from ..blocks.position import lyapunov
+
+        d = self.diagram
+        cm = casadi_model(d.model)
+        ix = self.idx
+
+        def pick(name):
+            return ca.vertcat(*[y[int(i)] for i in ix[name]])
+
+        q = pick("q")
+        p = named["plant_p"]
+        ML = cm.call("reduced", q, ca.SX.zeros(4), p)[0]
+        def matrix(name):
+            rows, cols = self.layout.shapes[name]
+            return ca.reshape(named[name], cols, rows).T
+
+        Kp = matrix("pos_Kp")
+        if "a_hat" in ix:
+            Gamma = matrix("adapt_Gamma")
+            V = lyapunov(ML, pick("s"), pick("e"), Kp, pick("a_hat") - ca.DM(d.a_true),
+                         ca.inv(Gamma))
+        else:
+            V = lyapunov(ML, pick("s"), pick("e"), Kp)
+        points = cm.call("drawing", q, p)
+        return V, ca.horzcat(*points).T  # 6 x 3
+
+    # ------------------------------------------------------------------ compiling
+    def c_sources(self) -> dict[str, str]:
+        """The C text of each of the engine's Functions (what the library's name hashes)."""
+        out = {}
+        with tempfile.TemporaryDirectory() as tmp:
+            for name in FUNCTIONS:
+                gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+                gen.add(self.sx[name])
+                gen.generate(tmp + os.sep)
+                out[name] = (Path(tmp) / f"{name}.c").read_text()
+        return out
+
+    def _compile(self, cc: str) -> dict:
+        from ..progress import phase
+
+        label = f"{self.diagram.case}: generating and compiling the engine (C, {Path(cc).name})"
+        with phase(label):
+            sources = self.c_sources()
+            digest = hashlib.sha256()
+            for name in FUNCTIONS:
+                digest.update(f"{name} {' '.join(OPTIMIZE[name])} {' '.join(CFLAGS)}\n".encode())
+                digest.update(sources[name].encode())
+            key = digest.hexdigest()[:20]
+            directory = codegen.cache_dir()
+            so = directory / f"engine_{key}.so"
+            if not so.exists():
+                self._build_library(cc, sources, so)
+                cache.prune_cache(directory)
+            cache.mark_used(so)
+        self.library = so
+        return {name: ca.external(name, str(so)) for name in FUNCTIONS}
+
+    @staticmethod
+    def _build_library(cc: str, sources: dict[str, str], so: Path) -> None:
+        """Compile every Function's C file (in parallel, each at its optimization level)
+        and link them into ``so``, written under a temporary name and renamed (a
+        concurrent reader never sees a partial library)."""
+        with tempfile.TemporaryDirectory(dir=so.parent, prefix=".build_") as tmp:
+            procs = []
+            objects = []
+            for name, text in sources.items():
+                c_path = Path(tmp) / f"{name}.c"
+                c_path.write_text(text)
+                obj = Path(tmp) / f"{name}.o"
+                objects.append(str(obj))
+                procs.append(subprocess.Popen(
+                    [cc, *OPTIMIZE[name], *CFLAGS, "-c", str(c_path), "-o", str(obj)],
+                    stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+            failed = []
+            for proc in procs:
+                _, err = proc.communicate()
+                if proc.returncode != 0:
+                    failed.append((err.strip().splitlines() or ["no message"])[0])
+            tmp_so = Path(tmp) / so.name
+            if not failed:
+                link = subprocess.run([cc, "-shared", *objects, "-o", str(tmp_so), "-lm"],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                      text=True)
+                if link.returncode != 0:
+                    failed.append((link.stderr.strip().splitlines() or ["no message"])[0])
+            if failed:
+                raise IntegrationError(f"the C compiler {cc} failed on the engine: {failed[0]}")
+            os.replace(tmp_so, so)
+
+    # ------------------------------------------------------------------ parameters
     def set_params(self, params: dict) -> None:
         """New parameter values (python-control's names, e.g. ``force_Kf``), merged over
-        the diagram's: only ``theta`` changes, nothing is compiled again.
+        the diagram's: only ``theta`` changes, nothing is built again.
 
         Raises
         ------
         ValueError
-            if a value changes the structure (a shape), which needs a new engine.
+            naming a value of another shape than the layout's.
         """
         merged = dict(self.compiled.params, **params)
-        self.theta = self.layout.theta([pack(merged) for pack in self._packs])
+        self.theta = self.layout.flat(merged)
 
+    # ------------------------------------------------------------------ evaluating
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
-        """The state derivative (for scipy's solvers; counts evaluations)."""
-        self.nfev += 1
-        if self.nfev > self.budget:
-            from ..errors import BudgetExceeded
+        """The state derivative at (t, x) (for scipy's solvers)."""
+        return np.asarray(self.fn["rhs"](float(t), x, self.theta)).ravel()
 
-            raise BudgetExceeded(f"more than {self.budget:.0f} right-hand-side evaluations "
-                                 f"at t = {t:.6g} s")
-        if x.dtype != np.float64 or not x.flags.c_contiguous:
-            x = np.ascontiguousarray(x, dtype=np.float64)
-        return self._rhs(float(t), x, self.theta, self.work)
+    def jac(self, t: float, x: np.ndarray) -> np.ndarray:
+        """d rhs / d x at (t, x) (for scipy's implicit solvers)."""
+        out = self.fn["jac_rhs"](float(t), x, self.theta, np.zeros(self.nx))
+        return np.asarray(ca.densify(out[1]))
 
     def outputs(self, t: float, x: np.ndarray) -> np.ndarray:
         """All blocks' outputs (system order) at (t, x)."""
-        return self.module.outputs(float(t), np.ascontiguousarray(x, dtype=np.float64),
-                                   self.theta, self.work)
+        return np.asarray(self.fn["outputs"](float(t), x, self.theta)[0]).ravel()
+
+    def _mapped(self, name: str, n: int) -> ca.Function:
+        key = (name, n)
+        if key not in self._map:
+            self._map[key] = self.fn[name].map(n)
+        return self._map[key]
 
     def trace(self, ts: np.ndarray, xs: np.ndarray) -> dict[str, np.ndarray]:
         """The recorded signals at the states ``xs`` (n, nstates) at times ``ts``."""
-        ts = np.ascontiguousarray(ts, dtype=np.float64)
-        xs = np.ascontiguousarray(np.reshape(xs, (len(ts), -1)), dtype=np.float64)
-        ys, V, pts = self.module.trace(ts, xs, self.theta, self.work, *self._trace_args)
-        return signals_from(ys, self.idx, V, pts)
+        ts = np.asarray(ts, dtype=float).ravel()
+        n = ts.size
+        if n == 0:
+            return signals_from(np.zeros((0, self.n_outputs)), self.idx, np.zeros(0),
+                                np.zeros((0, len(DRAWING), 3)))
+        xs = np.asarray(xs, dtype=float).reshape(n, self.nx)
+        y, V, pts = self._mapped("outputs", n)(ts[None, :], xs.T, self.theta)
+        pts = np.asarray(pts).reshape(len(DRAWING), n, 3, order="F").transpose(1, 0, 2)
+        return signals_from(np.asarray(y).T, self.idx, np.asarray(V).ravel(), pts)
+
+    def monitor(self, ts: np.ndarray, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The monitored signals and their time derivatives, (n, n_monitored) each."""
+        ts = np.asarray(ts, dtype=float).ravel()
+        m, md = self._mapped("monitor", ts.size)(ts[None, :], np.asarray(xs).T, self.theta)
+        return np.asarray(m).T, np.asarray(md).T
+
+    # ------------------------------------------------------------------ integrating
+    def integrator(self, tau: tuple[float, ...], method: str, rtol: float, atol: float,
+                   max_steps: int) -> ca.Function:
+        """CVODES over [t0, t0 + H] with outputs at the normalized times ``tau`` (in (0, 1]);
+        ``p = (theta, t0, H)``.  ``method``: "bdf" or "adams"."""
+        key = (tau, method, rtol, atol, max_steps)
+        if key in self._integrators:
+            return self._integrators[key]
+        opts = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_steps),
+                "linear_multistep_method": method, "show_eval_warnings": False}
+        if self.backend == "C":
+            T, X = ca.MX.sym("tau"), ca.MX.sym("x", self.nx)
+            P = ca.MX.sym("p", self.layout.size + 2)
+            theta, t0, H = P[:self.layout.size], P[self.layout.size], P[self.layout.size + 1]
+            ode = H * self.fn["rhs"](t0 + H * T, X, theta)
+        else:
+            t, x, theta_s, f = self._sym
+            T, X = ca.SX.sym("tau"), x
+            P = ca.SX.sym("p", self.layout.size + 2)
+            t0, H = P[self.layout.size], P[self.layout.size + 1]
+            ode = H * ca.substitute(f, ca.vertcat(t, theta_s),
+                                    ca.vertcat(t0 + H * T, P[:self.layout.size]))
+        dae = {"t": T, "x": X, "p": P, "ode": ode}
+        F = ca.integrator("cvodes", "cvodes", dae, 0.0, list(tau), opts)
+        self._integrators[key] = F
+        return F
 
 
 def signals_from(ys: np.ndarray, idx: dict, V: np.ndarray, points: np.ndarray
@@ -397,14 +378,18 @@ def signals_from(ys: np.ndarray, idx: dict, V: np.ndarray, points: np.ndarray
     sig["V"] = np.asarray(V, dtype=float).reshape(-1, 1)
     for m, name in enumerate(DRAWING):
         sig[f"p_{name}"] = np.asarray(points[:, m, :], dtype=float)
+    if "residual" in idx:
+        sig["residual"] = ys[:, idx["residual"]]
     return sig
 
 
-def compiled_engine(diagram: Diagram, compiled: CompiledDiagram | None = None
-                    ) -> CompiledEngine:
-    """The compiled engine of a diagram (raises :class:`NoKernel` naming a block without one)."""
-    return CompiledEngine(diagram, compiled or CompiledDiagram(diagram.system))
+_ENGINES: dict = {}
 
 
-__all__ = ["CompiledEngine", "DRAWING", "NoKernel", "ParameterLayout", "compiled_engine",
-           "engine_source", "parameter_layout", "signals_from"]
+def engine_for(diagram: Diagram, compiled: CompiledDiagram | None = None) -> Engine:
+    """The engine of a diagram (raises :class:`NoLaw` naming a block without a law)."""
+    return Engine(diagram, compiled)
+
+
+__all__ = ["DRAWING", "Engine", "MONITORED", "NoLaw", "compiler", "diagram_layout",
+           "engine_for", "signals_from"]

@@ -1,30 +1,38 @@
 """The simulation step: integrate a diagram in chunks, trace its signals, record them.
 
-The horizon is integrated by one adaptive solver over the diagram, on one of two
-engines (``[simulation] engine``, ``--engine``):
+The horizon is integrated on one of two engines (``[simulation] engine``, ``--engine``):
 
-* ``"compiled"`` (default): the diagram's compiled engine
-  (:mod:`posforce.simulation.engine`).  With ``method = "RK45"`` or ``"BDF"`` the
-  integrator is compiled too (:mod:`posforce.simulation.engine_rk45`,
-  :mod:`posforce.simulation.engine_bdf`: scipy's RK45 and BDF step for step) and
-  returns to Python in chunks; any other method is scipy's solver stepping the
-  compiled right-hand side.  A diagram with a block that has no
-  kernel (a user's own Python block) runs on the python engine, with one line on
-  stderr saying so.
+* ``"compiled"`` (default): the diagram as one CasADi Function
+  (:mod:`posforce.simulation.engine`, compiled C or CasADi's virtual machine),
+  integrated by SUNDIALS' CVODES (``method = "auto"``, ``"cvodes-bdf"``,
+  ``"cvodes-adams"``) in chunks, or by one of scipy's solvers stepping the same
+  Function (``"RK45"``, ``"DOP853"``, ``"LSODA"``, ...: cross-checks).  A diagram with
+  a block that has no CasADi law (a user's own Python block) runs on the python
+  engine, with one line on stderr saying so.
 * ``"python"``: scipy's solver stepping the blocks' Python functions in the
   schedule of :mod:`posforce.simulation.evaluate`.
 
-Output points on a uniform grid come from the solver's dense output; the new
-points are traced (all block outputs, the Lyapunov function, the drawing points)
-and handed to the recorder at every segment end (``horizon / segments``) and at
-least every :data:`FLUSH_WALL_S` seconds of wall time, so a run stopped midway
-keeps everything up to its last flush and a viewer sees the transient as it is
-computed.  Every accepted step's end point and the dense output at its midpoint
-are traced too (``RunResult.dense``): the run's peaks are taken over them as well.
+CVODES integrates chunk by chunk, each over whole output intervals ending at a
+segment end (``horizon / segments``) or before it, sized so that a chunk takes a
+few hundredths of a second of wall time (a Ctrl-C is seen between chunks: what was
+integrated before it is kept).  The new points are traced (all block outputs, the
+Lyapunov function, the drawing points) and handed to the recorder at every segment
+end and at least every :data:`FLUSH_WALL_S` seconds of wall time.
+
+Peaks over the whole transient (``RunResult.dense``): inside a chunk CVODES also
+reports the state at a finer grid (about two points per solver step, from its own
+interpolant); the monitored signals m (:data:`posforce.simulation.engine.MONITORED`)
+and their time derivatives m_dot = dm/dx f + dm/dt are evaluated there, every
+extremum inside a sub-interval is located as the root of the cubic Hermite
+interpolant's derivative, and where one would raise a signal's running peak (or
+extreme, for a_hat) CVODES integrates to that instant and the state there becomes a
+dense sample.  The peaks are taken over the grid and those samples.  On scipy's
+solvers the dense samples are every accepted step's end and its dense midpoint.
 """
 
 from __future__ import annotations
 
+import re
 import sys
 import time
 from collections.abc import Callable
@@ -34,11 +42,11 @@ import numpy as np
 from scipy import integrate
 
 from ..blocks.ports import as_matrix
-from ..blocks.position import lyapunov
+from ..blocks.position import lyapunov_value
+from ..blocks.reference import OUT_OF_REACH, RESIDUAL_TOL
 from ..errors import BudgetExceeded, IntegrationError
 from ..interrupts import hold_sigint, is_interrupt, release_sigint
 from ..progress import phase
-from . import engine_bdf, engine_rk45
 from .diagram import Diagram, build_diagram
 from .evaluate import CompiledDiagram
 from .metrics import summarize
@@ -48,6 +56,8 @@ SOLVERS = {
     "RK45": integrate.RK45, "RK23": integrate.RK23, "DOP853": integrate.DOP853,
     "Radau": integrate.Radau, "BDF": integrate.BDF, "LSODA": integrate.LSODA,
 }
+#: the CVODES methods (linear multistep method of casadi.integrator)
+CVODES = {"cvodes-bdf": "bdf", "cvodes-adams": "adams"}
 DRAWING = ("centre", "base", "hinge", "tip", "wheel_left", "wheel_right")
 #: a state component beyond this (m, rad, m/s, rad/s, or an estimate in SI units) is
 #: taken as divergence of the closed loop
@@ -55,29 +65,23 @@ MAX_STATE = 1e5
 #: right-hand-side evaluations one solver step, and a whole run, may take
 MAX_EVALS_PER_STEP = 20_000
 MAX_EVALS = 2_000_000
+#: CVODES steps one chunk may take
+MAX_STEPS_PER_CHUNK = 200_000
 #: the recorder gets what was integrated at least this often (wall time, seconds)
 FLUSH_WALL_S = 0.25
-#: accepted steps the compiled integrator takes before it returns to Python
-CHUNK_STEPS = 256
-#: the methods the compiled engine integrates with a compiled integrator (scipy's, step
-#: for step: engine_rk45, engine_bdf); any other runs scipy's solver on the compiled rhs
-COMPILED = ("RK45", "BDF")
-#: ``method = "auto"`` on the compiled engine: the compiled integrator of each case that
-#: integrates the paper's 20 s scenario fastest (benchmarks/diagram_speed.py, best of 2
-#: to 4 alternated runs).  The nonadaptive loop is mildly stiff (a Jacobian eigenvalue
-#: near -120 1/s): the compiled RK45 needs 15158 evaluations (0.031 s of integration,
-#: 0.083 s in all), the compiled BDF 3185 with its 98 Jacobians (0.008 s, 0.046 s).  In
-#: the adaptive start-up transient (oscillatory, growing modes up to ~ 470 +- 8900j 1/s)
-#: BDF takes more and smaller steps: 21582 evaluations in 0.049 s of integration, RK45
-#: 29996 in 0.056 s, but with 1.6 times the steps' samples to trace the whole run takes
-#: longer (0.139 s against RK45's 0.121 s) and lands farther from LSODA's final state
-#: (2.5e-3 against 8.1e-4): RK45 there.  With the force sensor's lag (``force_loop =
-#: "sensor"``, tau = 1 ms) both cases are stiff (AUTO_SENSOR): the compiled RK45 stalls
-#: (2 million evaluations in 5 s of the adaptive case), the compiled BDF integrates 20 s
-#: in 0.08 s (adaptive, 26876 evaluations; scipy's LSODA 0.56 s).  On the python engine
-#: "auto" is LSODA.
-AUTO_METHODS = {"nonadaptive": "BDF", "adaptive": "RK45"}
-AUTO_SENSOR = "BDF"
+#: a chunk's wall time the chunking aims at (chunks grow while faster, shrink while slower)
+CHUNK_WALL_S = (0.02, 0.08)
+#: the finest sub-sampling of an output interval for the peaks (points per interval)
+MAX_SUBSAMPLES = 64
+#: ``method = "auto"`` on the compiled engine: the CVODES method and its tolerances
+#: relative to the scenario's (rtol, atol): CVODES' error control is not RK45's, and at
+#: the scenario's own tolerances it ends farther from the reference; these were chosen
+#: by benchmarks/accuracy.py so that the default run is at least as accurate as the
+#: numba engine's default was (final e, e_lambda, b_hat and the transient's peaks
+#: against a rtol-1e-12 reference)
+AUTO_METHODS = {"nonadaptive": "cvodes-bdf", "adaptive": "cvodes-adams"}
+AUTO_SENSOR = "cvodes-bdf"
+AUTO_TOLERANCE_FACTOR = 1e-2
 
 
 def resolve_method(method: str, case: str, compiled: bool, force_loop: str = "exact") -> str:
@@ -85,10 +89,12 @@ def resolve_method(method: str, case: str, compiled: bool, force_loop: str = "ex
     :data:`AUTO_SENSOR` with the sensor loop) on the compiled engine, LSODA on the
     python engine."""
     if method != "auto":
+        if method in CVODES and not compiled:
+            return "LSODA"
         return method
     if not compiled:
         return "LSODA"
-    return AUTO_SENSOR if force_loop == "sensor" else AUTO_METHODS.get(case, "LSODA")
+    return AUTO_SENSOR if force_loop == "sensor" else AUTO_METHODS.get(case, "cvodes-bdf")
 
 
 @dataclass
@@ -148,8 +154,8 @@ class Tracer:
         for n, y in enumerate(ys):
             q = y[ix["q"]]
             at = y[ix["a_hat"]] - self.d.a_true if adaptive else None
-            V[n] = lyapunov(self.model.ML(q), y[ix["s"]], y[ix["e"]], self.Kp, at,
-                            self.Gamma_inv)
+            V[n] = lyapunov_value(self.model.ML(q), y[ix["s"]], y[ix["e"]], self.Kp, at,
+                                  self.Gamma_inv if adaptive else None)
             for m, value in enumerate(fn.drawing(q, p)):
                 points[n, m] = value
         return signals_from(ys, ix, V, points)
@@ -166,135 +172,292 @@ def _progress(case: str, t: float, horizon: float, stream) -> None:
     stream.flush()
 
 
+_ENGINES: dict = {}
+
+
 def _engine_for(diagram: Diagram, compiled: CompiledDiagram, name: str):
-    """The compiled engine of the diagram, or None (python engine; a notice says why)."""
+    """The CasADi engine of the diagram, or None (python engine; a notice says why)."""
     if name != "compiled":
         return None
-    from .engine import NoKernel, compiled_engine
+    from .engine import Engine, NoLaw
 
     try:
-        return compiled_engine(diagram, compiled)
-    except NoKernel as exc:
-        _notice(f"block {exc} has no compiled kernel: running {diagram.case} on the "
+        return Engine(diagram, compiled)
+    except NoLaw as exc:
+        _notice(f"block {exc} has no CasADi law: running {diagram.case} on the "
                 "python engine")
         return None
 
 
-class _Stepper:
-    """One step-by-step integration (scipy's solver, or the compiled RK45 or BDF in chunks).
+def _check_residual(sig: dict, ts: np.ndarray) -> None:
+    """The reference's constraint solve converged at every traced point (else the run fails
+    with :data:`posforce.blocks.reference.OUT_OF_REACH`)."""
+    res = sig.get("residual")
+    if res is None or res.size == 0:
+        return
+    bad = ~(np.abs(res) <= RESIDUAL_TOL).all(axis=1)
+    if np.any(bad):
+        t = float(ts[int(np.argmax(bad))])
+        raise IntegrationError(f"{OUT_OF_REACH} (at t = {t:.4g} s)")
 
-    ``advance(t_stop)`` integrates to ``t_stop`` at most (chunks of the compiled
-    integrator may stop earlier) and returns the new grid points (times, states) and
-    the peak samples (times, states): each accepted step's midpoint (dense output)
-    and end point.
-    """
+
+_FLAG = re.compile(r"(CV_[A-Z_]+)")
+_AT_T = re.compile(r"t\s*=\s*([-+0-9.eE]+)")
+
+
+def _cvodes_failure(exc: RuntimeError, t_start: float, method: str) -> Exception:
+    """The run's failure for a CVODES error (one line)."""
+    text = str(exc)
+    if "nterrupt" in text:
+        return KeyboardInterrupt()
+    flag = _FLAG.search(text)
+    flag = flag.group(1) if flag else "error"
+    at = _AT_T.search(text)
+    t = float(at.group(1)) if at else t_start
+    if flag == "CV_TOO_MUCH_WORK":
+        return BudgetExceeded(f"CVODES took more than {MAX_STEPS_PER_CHUNK} steps of one "
+                              f"chunk near t = {t:.6g} s")
+    return IntegrationError(f"the state diverged at t = {t:.4g} s or the loop is too stiff "
+                            f"for {method} (CVODES: {flag})")
+
+
+class _Hermite:
+    """The extrema of the cubic Hermite interpolants of sampled signals (values ``m`` and
+    time derivatives ``md`` at the times ``ts``, columns = signals): for each column the
+    candidate instants and values where the interpolant's derivative vanishes."""
+
+    @staticmethod
+    def extrema(ts: np.ndarray, m: np.ndarray, md: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(interval index, column, t*, value) of every interior extremum, flattened."""
+        h = np.diff(ts)[:, None]
+        y0, y1, d0, d1 = m[:-1], m[1:], md[:-1] * h, md[1:] * h
+        c2 = 3.0 * (y1 - y0) - 2.0 * d0 - d1
+        c3 = 2.0 * (y0 - y1) + d0 + d1
+        # p'(s) = d0 + 2 c2 s + 3 c3 s^2 on s in [0, 1]
+        a, b, c = 3.0 * c3, 2.0 * c2, d0
+        with np.errstate(invalid="ignore", divide="ignore"):
+            disc = b * b - 4.0 * a * c
+            sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
+            quad = np.abs(a) > 1e-14 * (np.abs(b) + np.abs(c) + 1e-300)
+            r1 = np.where(quad, (-b + sq) / (2.0 * a), -c / b)
+            r2 = np.where(quad, (-b - sq) / (2.0 * a), np.nan)
+        out_s, out_i, out_j = [], [], []
+        for r in (r1, r2):
+            ok = np.isfinite(r) & (r > 0.0) & (r < 1.0)
+            i, j = np.nonzero(ok)
+            out_s.append(r[i, j])
+            out_i.append(i)
+            out_j.append(j)
+        s = np.concatenate(out_s)
+        i = np.concatenate(out_i)
+        j = np.concatenate(out_j)
+        value = (y0[i, j] + d0[i, j] * s + c2[i, j] * s ** 2 + c3[i, j] * s ** 3)
+        return i, j, ts[i] + s * h[i, 0], value
+
+
+class _PeakTracker:
+    """The running peaks of the monitored signals over what the run recorded, and the
+    instants to add as dense samples where a chunk's sub-samples or located extrema would
+    raise them (see the module docstring)."""
+
+    def __init__(self, engine):
+        self.slices = engine.monitor_slices
+        n = engine.n_monitored
+        # a_hat's columns: both extremes count (min and max are reported)
+        self.signed = np.zeros(n, dtype=bool)
+        self.signed[self.slices["a_hat"]] = True
+        self.hi = np.full(n, -np.inf)
+        self.lo = np.full(n, np.inf)
+
+    def record(self, m: np.ndarray) -> None:
+        """Samples that are recorded (grid or dense points): they set the running peaks."""
+        if m.size == 0:
+            return
+        val = np.where(self.signed, m, np.abs(m))
+        self.hi = np.maximum(self.hi, val.max(axis=0))
+        self.lo = np.minimum(self.lo, m.min(axis=0))
+
+    def candidates(self, ts: np.ndarray, m: np.ndarray, md: np.ndarray
+                   ) -> tuple[list[int], list[float]]:
+        """Sub-sample indices and located instants that would raise a running peak (at most
+        one of each kind per signal and direction: the largest)."""
+        samples: list[int] = []
+        located: list[float] = []
+        val = np.where(self.signed, m, np.abs(m))
+        for cols, values, sign in ((slice(None), val, 1.0), (self.signed, -m, -1.0)):
+            record = self.hi if sign > 0 else -self.lo
+            idx = np.arange(m.shape[1])[cols]
+            for j in idx:
+                k = int(np.argmax(values[:, j]))
+                if values[k, j] > record[j]:
+                    samples.append(k)
+        i, j, tstar, value = _Hermite.extrema(ts, m, md)
+        if tstar.size:
+            up = np.where(self.signed[j], value, np.abs(value))
+            down = np.where(self.signed[j], -value, -np.inf)
+            best_up = np.maximum(self.hi, val.max(axis=0))
+            best_down = np.maximum(-self.lo, (-m).max(axis=0))
+            for score, best in ((up, best_up), (down, best_down)):
+                raise_ = score > best[j]
+                for col in np.unique(j[raise_]):
+                    sel = np.flatnonzero(raise_ & (j == col))
+                    located.append(float(tstar[sel[np.argmax(score[sel])]]))
+        return sorted(set(samples)), sorted(set(located))
+
+
+class _CvodesStepper:
+    """CVODES through the engine, chunk by chunk over the output grid (see the module
+    docstring); ``advance(t_stop)`` integrates one chunk ending at or before ``t_stop``
+    and returns the new grid points and the dense samples of the peaks."""
+
+    def __init__(self, engine, scenario: Scenario, x0: np.ndarray, grid: np.ndarray,
+                 method: str, auto: bool):
+        self.engine = engine
+        self.grid = grid
+        self.horizon = float(scenario.horizon)
+        scale = AUTO_TOLERANCE_FACTOR if auto else 1.0
+        self.rtol, self.atol = float(scenario.rtol) * scale, float(scenario.atol) * scale
+        self.method = CVODES[method]
+        self.name = method
+        self.x = np.asarray(x0, dtype=float).copy()
+        self.gi = 0
+        self.t = 0.0
+        self.done = grid.size <= 1
+        self.intervals = 8  # output intervals of the next chunk (grows and shrinks)
+        self.sub = 4  # sub-samples per output interval
+        self.nfev = 0
+        self.nsteps = 0
+        self.peaks = _PeakTracker(engine)
+        m, _ = engine.monitor(np.zeros(1), self.x[None, :])
+        self.peaks.record(m)
+
+    def reached(self) -> float:
+        return self.t
+
+    def load(self) -> None:
+        """Nothing to load: the library is loaded when the engine is built."""
+
+    def _integrate(self, t0: float, H: float, tau: tuple, x0: np.ndarray) -> np.ndarray:
+        e = self.engine
+        F = e.integrator(tau, self.method, self.rtol, self.atol, MAX_STEPS_PER_CHUNK)
+        try:
+            out = F(x0=x0, p=np.concatenate([e.theta, [t0, H]]))
+        except RuntimeError as exc:
+            raise _cvodes_failure(exc, t0, self.name) from None
+        st = F.stats()
+        self.nfev += int(st.get("nfevals", 0))
+        self.nsteps += int(st.get("nsteps", 0))
+        if self.nfev > MAX_EVALS:
+            raise BudgetExceeded(f"more than {MAX_EVALS} right-hand-side evaluations at "
+                                 f"t = {t0 + H:.6g} s")
+        return np.asarray(out["xf"]).T
+
+    def advance(self, t_stop: float):
+        grid, gi = self.grid, self.gi
+        ge = int(np.searchsorted(grid, t_stop - 1e-12, side="left"))
+        ge = max(gi + 1, min(ge, gi + self.intervals, grid.size - 1))
+        ts = grid[gi:ge + 1]
+        t0, H = float(ts[0]), float(ts[-1] - ts[0])
+        wall0 = time.perf_counter()
+        steps0 = self.nsteps
+        k = self.sub
+        fine_t = np.concatenate([np.linspace(a, b, k + 1)[1:] for a, b in zip(ts[:-1], ts[1:],
+                                                                             strict=True)])
+        tau = tuple(float(v) for v in np.round((fine_t - t0) / H, 15))
+        X = self._integrate(t0, H, tau, self.x)
+        n_int = ge - gi
+        # about two sub-samples per solver step (the peaks' resolution); a chunk whose
+        # steps outnumber its sub-samples is integrated again on a finer sub-grid
+        need = int(min(MAX_SUBSAMPLES, np.ceil(2.0 * (self.nsteps - steps0) / n_int)))
+        if need > 2 * k and k < MAX_SUBSAMPLES:
+            self.sub = k = max(need, 1)
+            fine_t = np.concatenate([np.linspace(a, b, k + 1)[1:]
+                                     for a, b in zip(ts[:-1], ts[1:], strict=True)])
+            tau = tuple(float(v) for v in np.round((fine_t - t0) / H, 15))
+            X = self._integrate(t0, H, tau, self.x)
+        else:
+            self.sub = max(1, min(MAX_SUBSAMPLES, need if need > 0 else 1, 2 * k))
+        bad = ~np.isfinite(X).all(axis=1) | (np.abs(X) > MAX_STATE).any(axis=1)
+        if np.any(bad):
+            first = int(np.argmax(bad))
+            keep = first // k  # whole output intervals before the divergence
+            self.x = X[keep * k - 1] if keep else self.x
+            self.gi = gi + keep
+            self.t = float(grid[self.gi])
+            raise IntegrationError(f"the state diverged at t = {fine_t[first]:.4g} s "
+                                   f"(|x| > {MAX_STATE:g})")
+        xs = X[k - 1::k]
+        # the peaks: sub-samples and located extrema that would raise a running peak
+        all_t = np.concatenate([[t0], fine_t])
+        all_x = np.vstack([self.x[None, :], X])
+        m, md = self.engine.monitor(all_t, all_x)
+        gm = m[k::k]
+        self.peaks.record(gm)
+        samples, located = self.peaks.candidates(all_t, m, md)
+        dense_t = [all_t[i] for i in samples]
+        dense_x = [all_x[i] for i in samples]
+        for tstar in located:
+            j = int(np.searchsorted(all_t, tstar, side="right")) - 1
+            j = min(max(j, 0), all_t.size - 2)
+            h = tstar - all_t[j]
+            if h <= 0:
+                continue
+            xstar = self._integrate(float(all_t[j]), h, (1.0,), all_x[j])[-1]
+            dense_t.append(tstar)
+            dense_x.append(xstar)
+        if dense_t:
+            dt = np.asarray(dense_t)
+            dx = np.asarray(dense_x)
+            self.peaks.record(self.engine.monitor(dt, dx)[0])
+        else:
+            dt, dx = np.zeros(0), np.zeros((0, self.x.size))
+        self.x = X[-1].copy()
+        self.gi = ge
+        self.t = float(grid[ge])
+        self.done = ge >= grid.size - 1
+        wall = time.perf_counter() - wall0
+        if wall < CHUNK_WALL_S[0]:
+            self.intervals = min(self.intervals * 2, 4096)
+        elif wall > CHUNK_WALL_S[1]:
+            self.intervals = max(self.intervals // 2, 1)
+        return (ts[1:].copy(), xs.copy()), (dt, dx)
+
+
+class _Stepper:
+    """One step-by-step integration by scipy's solver: ``advance(t_stop)`` takes one step
+    and returns the new grid points (times, states) and the peak samples (times,
+    states): the accepted step's midpoint (dense output) and end point."""
 
     def __init__(self, rhs_owner, engine, scenario: Scenario, x0: np.ndarray, grid: np.ndarray,
                  method: str):
         self.owner = rhs_owner
-        self.engine = engine
         self.grid = grid
         self.horizon = float(scenario.horizon)
         self.rtol, self.atol = float(scenario.rtol), float(scenario.atol)
         self.method = method
-        #: the compiled integrator that steps the run (None: scipy's solver)
-        self.compiled_method = method if engine is not None and method in COMPILED else None
         self.t = 0.0
         self.next_grid = 1
         self.done = False
-        n = x0.size
-        if self.compiled_method is not None:
-            self.y = np.ascontiguousarray(x0, dtype=np.float64).copy()
-            # f(t0, y0): the compiled integrator evaluates it (h_abs = 0 below), so that
-            # a run loads no allocating entry point (``rhs``) from numba's cache
-            self.f = np.zeros(n)
-            if self.compiled_method == "RK45":
-                # h_abs = 0: rk45_advance evaluates f and chooses the initial step
-                self.state = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0])
-                self.K = np.zeros((engine_rk45.K_ROWS, n))
-            else:
-                # t, h_abs = 0 (bdf_advance evaluates f, chooses the initial step and
-                # evaluates the first Jacobian), nfev, next grid index, peaks, status,
-                # order 1, ...
-                self.state = np.zeros(engine_bdf.BDF_STATE_SIZE)
-                self.state[2:7] = (0.0, 1.0, 0.0, 0.0, 1.0)
-                self.K = np.zeros((engine_bdf.BDF_K_ROWS, n))
-                self.M = np.zeros((engine_bdf.BDF_M_ROWS, n, n))
-            self.out_y = np.zeros((grid.size, n))
-            self.peak_t = np.zeros(2 * CHUNK_STEPS + 2)
-            self.peak_y = np.zeros((2 * CHUNK_STEPS + 2, n))
-        else:
-            self.solver = SOLVERS[method](rhs_owner.rhs, 0.0, x0, self.horizon,
-                                                   rtol=self.rtol, atol=self.atol)
-            self.min_step = 1e-12 * max(self.horizon, 1.0)
-            self.tiny_steps = 0
+        options = {}
+        if engine is not None and method in ("BDF", "Radau", "LSODA"):
+            options["jac"] = engine.jac
+        self.solver = SOLVERS[method](rhs_owner.rhs, 0.0, x0, self.horizon,
+                                      rtol=self.rtol, atol=self.atol, **options)
+        self.min_step = 1e-12 * max(self.horizon, 1.0)
+        self.tiny_steps = 0
 
     @property
     def nfev(self) -> int:
-        if self.compiled_method is not None:
-            return int(self.state[2])
         return int(self.owner.nfev)
 
     def reached(self) -> float:
-        """The time the integration has reached (also inside a chunk that failed)."""
-        if self.compiled_method is not None:
-            return float(self.state[0])
         return float(self.solver.t)
 
     def load(self) -> None:
-        """Load the compiled integrator from numba's cache (a first call, of no step, on
-        copies of the integration's arrays), so that the integration's clock does not
-        count it (~0.05-0.1 s)."""
-        if self.compiled_method is None:
-            return
-        e, n = self.engine, self.y.size
-        state, y, f, K = self.state.copy(), self.y.copy(), self.f.copy(), self.K.copy()
-        grid, out_y = self.grid[:1], np.zeros((1, n))
-        peak_t, peak_y = np.zeros(2), np.zeros((2, n))
-        common = (0.0, 0, self.rtol, self.atol, MAX_STATE, float(MAX_EVALS), e.theta,
-                  e.work.copy(), grid, out_y, peak_t, peak_y)
-        if self.compiled_method == "RK45":
-            e.module.advance(state, y, f, K, self.horizon, *common)
-        else:
-            e.module.advance_bdf(state, y, f, K, self.M.copy(), self.horizon, *common)
+        """Nothing to load."""
 
     def advance(self, t_stop: float):
-        if self.compiled_method is not None:
-            return self._advance_compiled(t_stop)
-        return self._advance_scipy()
-
-    def _advance_compiled(self, t_stop: float):
-        e, st = self.engine, self.state
-        gi0 = int(st[3])
-        if self.compiled_method == "RK45":
-            status = e.module.advance(st, self.y, self.f, self.K, self.horizon, t_stop,
-                                      CHUNK_STEPS, self.rtol, self.atol, MAX_STATE,
-                                      float(MAX_EVALS), e.theta, e.work, self.grid,
-                                      self.out_y, self.peak_t, self.peak_y)
-        else:
-            status = e.module.advance_bdf(st, self.y, self.f, self.K, self.M, self.horizon,
-                                          t_stop, CHUNK_STEPS, self.rtol, self.atol,
-                                          MAX_STATE, float(MAX_EVALS), e.theta, e.work,
-                                          self.grid, self.out_y, self.peak_t, self.peak_y)
-        self.t = float(st[0])
-        gi, npk = int(st[3]), int(st[4])
-        st[4] = 0.0
-        new = (self.grid[gi0:gi].copy(), self.out_y[gi0:gi].copy())
-        peaks = (self.peak_t[:npk].copy(), self.peak_y[:npk].copy())
-        if status == 1:
-            self.done = True
-        elif status == 2:
-            raise IntegrationError(f"the solver's step collapsed at t = {self.t:.6g} s "
-                                   "(diverging or too stiff)")
-        elif status == 3:
-            raise IntegrationError(f"the state diverged at t = {self.t:.4g} s "
-                                   f"(|x| > {MAX_STATE:g})")
-        elif status == 4:
-            raise BudgetExceeded(f"more than {MAX_EVALS} right-hand-side evaluations "
-                                 f"at t = {self.t:.6g} s")
-        return new, peaks
-
-    def _advance_scipy(self):
         solver = self.solver
         # a step that needs this many evaluations is a stalled integration
         self.owner.budget = min(self.owner.nfev + MAX_EVALS_PER_STEP, MAX_EVALS)
@@ -322,6 +485,22 @@ class _Stepper:
         self.t = t_new
         self.done = solver.status != "running"
         return (pts.copy(), xs), peaks
+
+
+class _Counted:
+    """The engine's right-hand side for scipy's solvers, with an evaluation budget."""
+
+    def __init__(self, engine):
+        self.engine = engine
+        self.nfev = 0
+        self.budget = np.inf
+
+    def rhs(self, t, x):
+        self.nfev += 1
+        if self.nfev > self.budget:
+            raise BudgetExceeded(f"more than {self.budget:.0f} right-hand-side evaluations "
+                                 f"at t = {t:.6g} s")
+        return self.engine.rhs(t, x)
 
 
 def simulate(
@@ -360,10 +539,10 @@ def simulate(
     wall0 = time.perf_counter()
     with phase(f"{case}: building the engine"):
         eng = _engine_for(diagram, compiled, engine or getattr(scenario, "engine", "compiled"))
+    compile_s = time.perf_counter() - wall0
     tracer = eng.trace if eng is not None else Tracer(diagram, compiled)
     method = resolve_method(scenario.method, case, eng is not None,
                             force_loop or scenario.force_loop)
-    owner = eng if eng is not None else compiled
     horizon = float(scenario.horizon)
     grid = np.arange(0.0, horizon + 0.5 * scenario.output_dt, scenario.output_dt)
     grid[-1] = min(grid[-1], horizon)
@@ -381,7 +560,6 @@ def simulate(
     peak_x: list[np.ndarray] = [diagram.x0.copy()[None, :]]
     status, message = "completed", ""
     integration_s = trace_s = record_s = 0.0
-    compile_s = 0.0
     last_flush = time.perf_counter()
 
     def flush() -> None:
@@ -391,7 +569,10 @@ def simulate(
             return
         t0 = time.perf_counter()
         ts, xs = np.concatenate(pending_t), np.concatenate(pending_x)
-        pts, pxs = np.concatenate(peak_t), np.concatenate(peak_x)
+        if peak_t:
+            pts, pxs = np.concatenate(peak_t), np.concatenate(peak_x)
+        else:
+            pts, pxs = np.zeros(0), np.zeros((0, xs.shape[1]))
         pending_t.clear(), pending_x.clear(), peak_t.clear(), peak_x.clear()
         if pts.size:
             dense_chunks.append((pts, tracer(pts, pxs)))
@@ -400,6 +581,7 @@ def simulate(
             return
         sig = tracer(ts, xs)
         trace_s += time.perf_counter() - t0
+        _check_residual(sig, ts)
         chunks.append((ts, sig))
         t0 = time.perf_counter()
         if recorder is not None:
@@ -412,23 +594,15 @@ def simulate(
     held = None
     try:
         try:
-            # compile, or load from numba's cache, before the clock runs (a line on a
-            # terminal if it takes longer than a second: the first run of a structure)
-            with phase(f"{case}: compiling (or loading) the engine (numba: compiled once per "
-                       "diagram structure)"):
-                t0 = time.perf_counter()
-                if eng is not None:
-                    if method not in COMPILED:  # scipy's solver calls the engine's rhs
-                        eng.rhs(0.0, diagram.x0)
-                    eng.trace(np.zeros(1), diagram.x0[None, :])
-                    eng.nfev = 0
-                compile_s = time.perf_counter() - t0
-                t0 = time.perf_counter()
-                stepper = _Stepper(owner, eng, scenario, diagram.x0, grid, method)
-                integration_s += time.perf_counter() - t0
-                t0 = time.perf_counter()
-                stepper.load()
-                compile_s += time.perf_counter() - t0
+            t0 = time.perf_counter()
+            if eng is not None and method in CVODES:
+                stepper = _CvodesStepper(eng, scenario, diagram.x0, grid, method,
+                                         auto=scenario.method == "auto")
+            elif eng is not None:
+                stepper = _Stepper(_Counted(eng), eng, scenario, diagram.x0, grid, method)
+            else:
+                stepper = _Stepper(compiled, None, scenario, diagram.x0, grid, method)
+            integration_s += time.perf_counter() - t0
             seg = 0
             while not stepper.done:
                 t0 = time.perf_counter()
@@ -452,8 +626,8 @@ def simulate(
         except KeyboardInterrupt:
             status, message = "interrupted", "interrupted (Ctrl-C)"
         except SystemError as exc:
-            # Ctrl-C while a compiled (numba) function runs surfaces as a SystemError whose
-            # context is the KeyboardInterrupt
+            # Ctrl-C inside compiled code may surface as a SystemError whose context is the
+            # KeyboardInterrupt
             if not is_interrupt(exc):
                 raise
             status, message = "interrupted", "interrupted (Ctrl-C)"
@@ -482,6 +656,8 @@ def simulate(
                     if not is_interrupt(exc):
                         raise
                     status, message = "interrupted", "interrupted (Ctrl-C)"
+                except IntegrationError as exc:  # the reference's residual, say
+                    status, message = "failed", str(exc).splitlines()[0]
             if status != "completed":
                 # points integrated since the last flush are dropped
                 pending_t.clear(), pending_x.clear(), peak_t.clear(), peak_x.clear()
@@ -517,7 +693,7 @@ def simulate(
             "record_wall_s": round(record_s, 4),
             "compile_wall_s": round(compile_s, 4),
             "total_wall_s": round(wall, 4),
-            "solver": method + (" (compiled)" if eng is not None and method in COMPILED else "")
+            "solver": method + (f" ({eng.backend})" if eng is not None else "")
             + (" [auto]" if scenario.method == "auto" else ""),
             "engine": "compiled" if eng is not None else "python",
             "force_loop": force_loop or scenario.force_loop,

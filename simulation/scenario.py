@@ -184,7 +184,8 @@ TABLES: dict[str, tuple[str, ...]] = {
 }
 TOP_LEVEL_KEYS: tuple[str, ...] = ("name",)
 #: "auto": per case the fastest on the engine (posforce.simulation.runner.AUTO_METHODS)
-METHODS: tuple[str, ...] = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA", "auto")
+METHODS: tuple[str, ...] = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA", "cvodes-bdf",
+                            "cvodes-adams", "auto")
 ENGINES: tuple[str, ...] = ("compiled", "python")
 FORCE_LOOPS: tuple[str, ...] = ("exact", "sensor")
 COORDINATES: tuple[str, ...] = ("x", "y", "theta", "phi_l", "phi_r", "q1", "q2")

@@ -154,14 +154,14 @@ def _z_m1_by_hand(M1, Jw):
     return np.linalg.solve(Jw @ np.linalg.solve(M1, Jw.T), Jw)
 
 
-def test_z_m1_is_the_weighted_inverse_and_falls_back_only_on_a_singular_model(hand, point):
+def test_z_m1_is_the_weighted_inverse_also_on_a_singular_model(hand, point):
     from posforce.blocks.force import z_m1_of
 
     q = point["q"]
     M1, Jw = hand.linearized(q, point["dw"], TRUE)[0], hand.Jw(q, TRUE)
     assert agree(z_m1_of(M1, Jw), _z_m1_by_hand(M1, Jw))
-    # a singular controller model (b = 0 and a = 0: link 2 without inertia) takes the
-    # pseudo-inverse fallback, (J_w M1^+ J_w^T)^+ J_w
+    # a singular controller model (b = 0 and a = 0: link 2 without inertia): the
+    # saddle-point form stays regular and gives (J_w M1^+ J_w^T)^+ J_w there
     M1s = M1.copy()
     M1s[3, :] = 0.0
     M1s[:, 3] = 0.0
@@ -169,18 +169,13 @@ def test_z_m1_is_the_weighted_inverse_and_falls_back_only_on_a_singular_model(ha
     assert agree(z_m1_of(M1s, Jw), want)
 
 
-def test_a_shape_error_in_z_m1_surfaces_instead_of_taking_the_fallback(hand, point):
-    # work arrays for two constraints handed to a one-constraint J_w: a programming
-    # error.  Before issue 19 the 'except Exception' around the solves sent it to the
-    # pseudo-inverse fallback, which returned a plausible Z M1.
-    from posforce.blocks.force import z_m1, z_m1_work
+def test_a_shape_error_in_z_m1_surfaces_instead_of_returning_a_value(hand, point):
+    # M1 of another size than J_w's columns: a programming error, never a plausible Z M1
+    from posforce.blocks.force import z_m1_of
 
     q = point["q"]
     M1, Jw = hand.linearized(q, point["dw"], TRUE)[0], hand.Jw(q, TRUE)
-    JwT, X, _, Un, Uk = z_m1_work(1)
-    wrong = (JwT, X, np.zeros((2, 2)), Un, Uk)
-    out = np.zeros((1, 4))
-    with pytest.raises(ValueError, match="z_m1"):
-        z_m1(M1, Jw, out, wrong)
-    with pytest.raises(ValueError, match="z_m1"):
-        z_m1(M1[:3, :3].copy(), Jw, out, z_m1_work(1))
+    with pytest.raises(RuntimeError):
+        z_m1_of(M1[:3, :3].copy(), Jw)
+    with pytest.raises(RuntimeError):
+        z_m1_of(M1, np.vstack([Jw, Jw])[:, :3])
