@@ -37,5 +37,4 @@ def allocation(model: NumericModel, name: str = "allocation"):
     law = Law.build("allocation", 0, inp.size, layout, out)
     sys = block(law, name=name, inputs=inp.labels, outputs=vec("u", 4),
                 params={"model_p": np.asarray(model.p, dtype=float)}, feedthrough=True)
-    sys.model = model
     return sys

@@ -131,5 +131,4 @@ def force_controller(model: NumericModel, Kf, K0, K1, *, loop: str = "exact",
                         "force_K1": np.asarray(K1, float),
                         "model_p": np.asarray(model.p, dtype=float)},
                 feedthrough=True)
-    sys.model = model
     return sys

@@ -30,7 +30,7 @@ import numpy as np
 
 from ..derivation import NumericModel
 from ..derivation.symbolic import casadi_model
-from .ports import Law, ParamLayout, Ports, block, vec
+from .ports import Law, ParamLayout, Ports, block, spd_solve, vec
 
 
 def contact(lam_free, lam_gain, u):
@@ -43,11 +43,11 @@ def plant_terms(M1, n1, B1, phi, Jw, Jwdot_dw, dw, alpha, beta):
     stabilized (22), lambda_h = lam_free + lam_gain u, from
     J_w w_dd + J_w_dot w_d + 2 alpha J_w w_d + beta^2 phi = 0."""
     k = Jw.shape[0]
-    X = ca.solve(M1, ca.horzcat(Jw.T, B1, n1))
+    X = spd_solve(M1, ca.horzcat(Jw.T, B1, n1))
     MJ, MB, Mn = X[:, :k], X[:, k:k + 4], X[:, k + 4]
     S = ca.mtimes(Jw, MJ)
     free = ca.mtimes(Jw, Mn) - (Jwdot_dw + 2.0 * alpha * ca.mtimes(Jw, dw) + beta * beta * phi)
-    return MJ, MB, Mn, ca.solve(S, free), -ca.solve(S, ca.mtimes(Jw, MB))
+    return MJ, MB, Mn, spd_solve(S, free), -spd_solve(S, ca.mtimes(Jw, MB))
 
 
 def plant_derivative(T, dw, u, MJ, MB, Mn, lambda_h):
@@ -68,7 +68,6 @@ def plant_outputs(k: int) -> Ports:
 def plant_law(model: NumericModel) -> Law:
     """The plant's output and update Functions for the model's structure."""
     cm = casadi_model(model)
-    k = len(model.inputs.constraint)
     layout = ParamLayout(("plant_alpha", ()), ("plant_beta", ()),
                          ("plant_p", (model.p.size,)))
 
@@ -102,7 +101,6 @@ def plant(model: NumericModel, *, alpha: float = 10.0, beta: float = 10.0,
                 "plant_p": np.asarray(model.p, dtype=float)},
         feedthrough=False,
     )
-    sys.model = model
     return sys
 
 
@@ -121,3 +119,25 @@ def contact_force(k: int = 1, name: str = "contact"):
     law = Law.build("contact", 0, inp.size, ParamLayout(), out)
     return block(law, name=name, inputs=inp.labels, outputs=vec("lambda_h", k),
                  feedthrough=True)
+
+
+class PlantCore:
+    """The plant's terms evaluated numerically (for the verification and the studies): the
+    same laws as the block (:func:`plant_terms`), as one Function of (x, alpha, beta)."""
+
+    def __init__(self, model: NumericModel):
+        cm = casadi_model(model)
+        self.p = np.asarray(model.p, dtype=float)
+        x = ca.SX.sym("x", STATES.size)
+        alpha, beta = ca.SX.sym("alpha"), ca.SX.sym("beta")
+        q, dw = x[STATES["q"]], x[STATES["dw"]]
+        T, M1, n1, B1, phi, Jw, Jd = cm.call("plant", q, dw, ca.DM(self.p))
+        MJ, MB, Mn, lf, lg = plant_terms(M1, n1, B1, phi, Jw, Jd, dw, alpha, beta)
+        self._terms = ca.Function("plant_terms", [x, alpha, beta], [T, MJ, MB, Mn, phi, lf, lg])
+
+    def terms(self, x, alpha, beta) -> tuple[np.ndarray, ...]:
+        """(T, M1^-1 J_w^T, M1^-1 B1, M1^-1 n1, phi, lam_free, lam_gain) at x."""
+        out = self._terms(np.asarray(x, dtype=float), float(alpha), float(beta))
+        vector = (False, False, False, True, True, True, False)
+        return tuple(np.asarray(a, dtype=float).ravel() if v else np.asarray(a, dtype=float)
+                     for a, v in zip(out, vector, strict=True))

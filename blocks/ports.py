@@ -190,4 +190,41 @@ def f64(value) -> np.ndarray:
     return np.ascontiguousarray(value, dtype=np.float64)
 
 
-__all__ = ["Law", "ParamLayout", "Ports", "as_matrix", "block", "f64", "index", "vec"]
+
+
+
+def spd_solve(A, B):
+    """X with A X = B for a symmetric positive definite A (LDL^T without pivoting, on
+    CasADi expressions or numbers): a fraction of the expressions of ``casadi.solve``'s
+    symbolic QR, and stable for the inertia matrices it is used on."""
+    n = A.shape[0]
+    L = [[None] * n for _ in range(n)]
+    D = [None] * n
+    for j in range(n):
+        d = A[j, j]
+        for k in range(j):
+            d = d - L[j][k] * L[j][k] * D[k]
+        D[j] = d
+        for i in range(j + 1, n):
+            v = A[i, j]
+            for k in range(j):
+                v = v - L[i][k] * L[j][k] * D[k]
+            L[i][j] = v / d
+    cols = []
+    for c in range(B.shape[1]):
+        y = [None] * n
+        for i in range(n):
+            v = B[i, c]
+            for k in range(i):
+                v = v - L[i][k] * y[k]
+            y[i] = v
+        z = [y[i] / D[i] for i in range(n)]
+        x = [None] * n
+        for i in reversed(range(n)):
+            v = z[i]
+            for k in range(i + 1, n):
+                v = v - L[k][i] * x[k]
+            x[i] = v
+        cols.append(ca.vertcat(*x))
+    return ca.horzcat(*cols)
+__all__ = ["Law", "ParamLayout", "Ports", "as_matrix", "block", "f64", "index", "spd_solve", "vec"]

@@ -120,5 +120,4 @@ def position_controller(model: NumericModel, Kp, Kd, Lambda, *, adaptive: bool =
                         "pos_Lambda": np.asarray(Lambda, float),
                         "model_p": np.asarray(model.p, dtype=float)},
                 feedthrough=True)
-    sys.model = model
     return sys

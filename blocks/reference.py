@@ -56,7 +56,6 @@ def reference_law(model: NumericModel) -> Law:
     zeta_r = [j for j, i in enumerate(free) if i >= 2]
     q_r_free = [i + 3 for i in free if i >= 2]
     q_start = model.initial_state()  # q_2r on the constraint: the branch Newton starts on
-    ports = reference_outputs(k)
     layout = ParamLayout(("ref_offset", (3,)), ("ref_amplitude", (3,)),
                          ("ref_frequency", (3,)), ("ref_phase", (3,)), ("ref_lambda_d", (k,)),
                          ("model_p", (model.p.size,)))
@@ -106,5 +105,4 @@ def reference(model: NumericModel, scenario_reference, lambda_d, name: str = "re
         },
         feedthrough=False,
     )
-    sys.model = model
     return sys

@@ -1,12 +1,11 @@
 """The cache of generated code (:func:`posforce.derivation.codegen.cache_dir`) within its bound.
 
-Every new diagram structure, constraint or set of unknowns is a new generated module
-in the cache (the model's code, the blocks' kernels, an engine), and numba keeps its
-compiled code beside it (``__pycache__``, 4-5 MB an engine): without a bound the cache
-only grows.  :func:`write_generated` writes a new module and then prunes the cache
+Every new diagram structure, constraint or set of unknowns is a new file in the cache
+(the model's generated code, ``model_*.py`` with its bytecode, and an engine's compiled
+library, ``engine_*.so``, 0.5-1 MB): without a bound the cache only grows.  :func:`write_generated` writes a new module and then prunes the cache
 down to ``$POSFORCE_CACHE_MAX_MB`` (default :data:`CACHE_MAX_MB`), least recently
 used first; :func:`load_generated` imports a module and marks it used (its access
-time; the modification time, which numba's cache index is keyed on, is kept).  A
+time; the modification time is kept).  A
 module used in the last :data:`CACHE_GRACE_S` seconds is never removed (another
 process may be loading it).  A removed module is generated and compiled again when
 it is next needed.  (Kept apart from :mod:`~posforce.derivation.codegen`, whose
@@ -38,8 +37,11 @@ def write_generated(path: Path, text: str) -> None:
     prune_cache(path.parent)
 
 
-#: the generated modules' name prefixes (the model, the blocks' kernels, the engines)
-GENERATED = ("model_", "kernels_", "engine_")
+#: the generated files' name prefixes (the model's code, the engines' libraries)
+GENERATED = ("model_", "engine_", "index_")
+#: the generated files' suffixes (an index file names the library built from an engine's
+#: Functions)
+SUFFIXES = (".py", ".so", ".key")
 #: default bound of the cache, in MB (``$POSFORCE_CACHE_MAX_MB`` overrides it)
 CACHE_MAX_MB = 512.0
 #: a module used more recently than this (s) is never pruned (another process may be
@@ -49,7 +51,7 @@ CACHE_GRACE_S = 86400.0
 
 def mark_used(path: Path) -> None:
     """Record that ``path`` was used: its access time is set to now and its modification
-    time kept (numba's cache of the module is keyed on the modification time)."""
+    time kept."""
     try:
         st = path.stat()
         os.utime(path, ns=(time.time_ns(), st.st_mtime_ns))
@@ -58,8 +60,8 @@ def mark_used(path: Path) -> None:
 
 
 def cache_entries(directory: Path | None = None) -> list[tuple[Path, list[Path], float, int]]:
-    """The generated modules of the cache, least recently used first: (module, its files
-    (the module, its bytecode and numba's index and data files), last use, bytes)."""
+    """The generated files of the cache, least recently used first: (file, its files (a
+    module and its bytecode, or a library), last use, bytes)."""
     directory = directory or cache_dir()
     pycache = directory / "__pycache__"
     compiled: dict[str, list[Path]] = {}
@@ -67,8 +69,8 @@ def cache_entries(directory: Path | None = None) -> list[tuple[Path, list[Path],
         for f in pycache.iterdir():
             compiled.setdefault(f.name.split(".", 1)[0], []).append(f)
     entries = []
-    for module in directory.glob("*.py"):
-        if not module.name.startswith(GENERATED):
+    for module in directory.iterdir():
+        if not (module.name.startswith(GENERATED) and module.suffix in SUFFIXES):
             continue
         files = [module, *compiled.get(module.stem, [])]
         try:

@@ -1,7 +1,8 @@
 """Generated numeric functions: cse'd straight-line Python over ``math``, cached on disk.
 
 Each *bundle* is one function of a few argument vectors returning several
-matrices that share common subexpressions.  The module source is written once
+matrices that share common subexpressions (also evaluated on CasADi symbols,
+:mod:`posforce.derivation.symbolic`).  The module source is written once
 per set of derivation inputs to ``$POSFORCE_CACHE_DIR`` (default
 ``~/.cache/posforce``) and imported from there by later processes, so a warm
 load touches neither SymPy nor the derivation.
@@ -47,33 +48,14 @@ def cache_key(inputs: dict) -> str:
     return hasher.hexdigest()[:20]
 
 
-#: suffix of the numba-oriented variant of every bundle (see :func:`generate_source`)
-NUMBA_SUFFIX = "_nb"
-#: suffix of the variant that fills arrays it is given (see :func:`generate_source`)
-INTO_SUFFIX = "_into"
-#: numba's options for the two variants (:func:`posforce.derivation.numeric.jitted_module`).
-#: They live here, in a module the cache key hashes, because numba's cache of a function
-#: is keyed on its code and its file, not on its options: new options must be a new file.
-#: The ``_into`` variants allocate nothing and are what the compiled kernels call once
-#: per right-hand side, so they run without numba's reference counting (an atomic
-#: increment and decrement per array argument, a fifth of the right-hand side's time
-#: when they had it).
-NUMBA_OPTIONS = {"cache": True}
-INTO_OPTIONS = {"cache": True, "_nrt": False}
-
-
 def generate_source(bundles: dict, header: str = "") -> str:
-    """Python source for the bundles, each as two functions over the same expressions.
+    """Python source for the bundles, one function each.
 
-    ``name`` builds its matrices with ``np.array`` from nested lists (the fastest
-    in Python: NumericModel's API and the verification call it); ``name_nb``
-    (:data:`NUMBA_SUFFIX`) fills them element by element after ``np.zeros`` (only
-    the nonzero entries; ``np.empty`` where every entry is set), which is what
-    numba compiles fast (:func:`posforce.derivation.numeric.jitted_module`):
-    building a small array from a nested list literal costs ~15 times more there.
-    ``name_into`` (:data:`INTO_SUFFIX`) takes the output arrays after the arguments
-    and writes every entry (zeros included) into them: what the compiled kernels
-    call, since an allocation costs more in numba than a small bundle's arithmetic.
+    ``name`` builds its matrices with ``_array`` (``np.array``) from nested lists: the
+    NumericModel's API and the verification call it, and
+    :mod:`posforce.derivation.symbolic` runs the same code on CasADi symbols (with
+    ``math`` and ``_array`` bound to CasADi's functions), which is how the model
+    reaches the engine.
 
     Parameters
     ----------
@@ -105,8 +87,6 @@ def generate_source(bundles: dict, header: str = "") -> str:
             body.append(f"    {sym} = {printer.doprint(sub)}")
         pos = 0
         lists: list[str] = []
-        fills: list[str] = []
-        intos: list[str] = []
         results = []
         for (oname, _, as_matrix), m in zip(outputs, exprs, strict=True):
             rows, cols = m.shape
@@ -121,24 +101,10 @@ def generate_source(bundles: dict, header: str = "") -> str:
                     "[" + ", ".join(entries[i * cols:(i + 1) * cols]) + "]" for i in range(rows)
                 )
                 lists.append(f"    {oname} = _array([{rows_src}], dtype=np.float64)")
-            dense = all(e != 0 for e in cells)
-            shape = f"{rows}" if vector else f"({rows}, {cols})"
-            fills.append(f"    {oname} = np.{'empty' if dense else 'zeros'}({shape})")
-            for n, (cell, entry) in enumerate(zip(cells, entries, strict=True)):
-                at = f"{n}" if vector else f"{n // cols}, {n % cols}"
-                if cell != 0:
-                    fills.append(f"    {oname}[{at}] = {entry}")
-                intos.append(f"    {oname}[{at}] = {entry}")
             results.append(oname)
         ret = f"    return {', '.join(results)}" + ("," if len(results) == 1 else "")
         lines += [f"def {name}({argnames}):", f'    """Returns {doc}."""'] + body + lists
         lines += [ret, "", ""]
-        lines += [f"def {name}{NUMBA_SUFFIX}({argnames}):",
-                  f'    """{name}, filled element by element (for numba): {doc}."""']
-        lines += body + fills + [ret, "", ""]
-        lines += [f"def {name}{INTO_SUFFIX}({argnames}, {', '.join(results)}):",
-                  f'    """{name}, written into the given arrays: {doc}."""']
-        lines += body + intos + ["", ""]
     return "\n".join(lines)
 
 

@@ -1,14 +1,8 @@
 """The numeric model: generated functions bound to parameter values.
 
 Importing this module does not import SymPy; only a cache miss does.  The
-generated functions exist twice over the same source file: as Python
-(``NumericModel.fn``) and compiled by numba (``NumericModel.jit``, each function
-``njit(cache=True)`` of its ``_nb`` variant -- the same expressions, arrays filled
-element by element -- and its ``_into`` variant, compiled without reference counting
-(the options are :data:`codegen.NUMBA_OPTIONS`, :data:`codegen.INTO_OPTIONS`),
-in the same file, so numba's on-disk cache sits next
-to the generated module in the cache directory and is invalidated with it: a new
-derivation is a new file).  Importing this module does not import numba either.
+generated functions are Python (``NumericModel.fn``); the engine evaluates the same
+code on CasADi symbols (:mod:`posforce.derivation.symbolic`).
 """
 
 from __future__ import annotations
@@ -30,7 +24,6 @@ from .parameters import (
 )
 
 _MODULES: dict[str, ModuleType] = {}
-_JIT: dict[str, ModuleType] = {}
 
 
 def generated_module(inputs: ModelInputs | None = None) -> ModuleType:
@@ -55,42 +48,6 @@ def generated_module(inputs: ModelInputs | None = None) -> ModuleType:
     module = cache.load_generated(path)
     module.INPUTS = inputs
     _MODULES[key] = module
-    return module
-
-
-def jitted_module(inputs: ModelInputs | None = None) -> ModuleType:
-    """The generated functions compiled by numba (``njit(cache=True)``), as a module.
-
-    ``module.plant`` is the compiled ``plant_nb`` of the generated module: the same
-    expressions as ``plant``, with its matrices filled element by element
-    (:func:`posforce.derivation.codegen.generate_source`); ``module.plant_into`` the
-    compiled ``plant_into``, which writes into the arrays it is given.  The module is registered
-    in ``sys.modules`` (as ``_posforce_jit_<key>``) so that numba-compiled code
-    elsewhere (:mod:`posforce.blocks.kernels`) can import its functions; each compiles
-    on its first call, or loads from numba's cache.
-    """
-    import sys
-
-    from numba import njit
-
-    source = generated_module(inputs)
-    name = "_posforce_jit_" + source.__name__.rsplit("_", 1)[-1]
-    if name in _JIT:
-        return _JIT[name]
-    module = ModuleType(name, f"numba-compiled functions of {source.__name__}")
-    suffix = codegen.NUMBA_SUFFIX
-    for attr, value in vars(source).items():
-        if not (callable(value) and getattr(value, "__module__", None) == source.__name__):
-            continue
-        # a dispatcher compiles on its first call: bundles no compiled code calls
-        # (energy, generalized, ...) are never compiled
-        if attr.endswith(suffix):
-            setattr(module, attr[:-len(suffix)], njit(**codegen.NUMBA_OPTIONS)(value))
-        elif attr.endswith(codegen.INTO_SUFFIX):
-            setattr(module, attr, njit(**codegen.INTO_OPTIONS)(value))
-    module.SOURCE = source
-    sys.modules[name] = module
-    _JIT[name] = module
     return module
 
 
@@ -132,11 +89,6 @@ class NumericModel:
         nw = 4
         self.constrained_w = [2 + names.index(c) - 5 for c in self.inputs.constrained]
         self.free_w = [i for i in range(nw) if i not in self.constrained_w]
-
-    @property
-    def jit(self) -> ModuleType:
-        """The generated functions compiled by numba (see :func:`jitted_module`)."""
-        return jitted_module(self.inputs)
 
     def with_params(self, **overrides: float) -> NumericModel:
         """A copy with some parameter values (or the lumped a, b) changed."""
@@ -253,4 +205,4 @@ def numeric_model(
     return NumericModel(params, inputs)
 
 
-__all__ = ["NumericModel", "generated_module", "jitted_module", "numeric_model"]
+__all__ = ["NumericModel", "generated_module", "numeric_model"]

@@ -52,13 +52,18 @@ DRAWING = ("centre", "base", "hinge", "tip", "wheel_left", "wheel_right")
 #: output that carries them (e_lambda is lambda_h - lambda_d, :func:`monitored`)
 MONITORED = ("e", "e_lambda", "phi", "u", "u_f", "a_hat")
 #: the Functions of the engine's library
-FUNCTIONS = ("rhs", "jac_rhs", "outputs", "monitor")
+FUNCTIONS = ("rhs", "jac_rhs", "outputs", "monitor", "monitored")
 #: the C compiler's flags for every Function's file, and its optimization level: the
 #: right-hand side and the outputs, evaluated most, at -O2; the Jacobian (ten times the
 #: right-hand side's code, evaluated once every few steps by BDF) and the monitored
 #: signals' derivatives at -O0, where gcc takes seconds instead of half a minute
 CFLAGS = ("-fPIC",)
-OPTIMIZE = {"rhs": ("-O2",), "outputs": ("-O2",), "jac_rhs": ("-O0",), "monitor": ("-O0",)}
+OPTIMIZE = {"rhs": ("-O2",), "outputs": ("-O2",), "monitored": ("-O2",), "jac_rhs": ("-O0",),
+            "monitor": ("-O0",)}
+
+
+#: libraries loaded in this process, by their index file: (library, its Functions)
+_LOADED: dict[str, tuple[Path, dict]] = {}
 
 
 class NoLaw(Exception):
@@ -131,6 +136,7 @@ class Engine:
         self.n_outputs = compiled.n_outputs
         self._build_sx()
         self.library: Path | None = None
+        self.built_now = False
         cc = compiler() if use_compiler in (None, True) else None
         if cc is None:
             if use_compiler is None:
@@ -192,6 +198,7 @@ class Engine:
             "outputs": ca.Function("outputs", args, [yv, V, points], names,
                                    ["y", "V", "points"]),
             "monitor": ca.Function("monitor", args, [mv, mdot], names, ["m", "mdot"]),
+            "monitored": ca.Function("monitored", args, [mv], names, ["m"]),
         }
         self.n_monitored = at
         self._sym = (t, x, theta, f)
@@ -237,24 +244,49 @@ class Engine:
         return out
 
     def _compile(self, cc: str) -> dict:
+        """The library of the engine's Functions: found by the hash of the Functions'
+        serialization (an index file points to the library built from them), else
+        generated as C and compiled into ``engine_<hash of the C text>.so``."""
         from ..progress import phase
 
-        label = f"{self.diagram.case}: generating and compiling the engine (C, {Path(cc).name})"
-        with phase(label):
-            sources = self.c_sources()
-            digest = hashlib.sha256()
-            for name in FUNCTIONS:
-                digest.update(f"{name} {' '.join(OPTIMIZE[name])} {' '.join(CFLAGS)}\n".encode())
-                digest.update(sources[name].encode())
-            key = digest.hexdigest()[:20]
-            directory = codegen.cache_dir()
-            so = directory / f"engine_{key}.so"
-            if not so.exists():
-                self._build_library(cc, sources, so)
+        key = hashlib.sha256()
+        for name in FUNCTIONS:
+            key.update(self.sx[name].serialize().encode())
+        key.update(repr((OPTIMIZE, CFLAGS, cc)).encode())
+        directory = codegen.cache_dir()
+        index = directory / f"index_{key.hexdigest()[:20]}.key"
+        loaded = _LOADED.get(str(index))
+        if loaded is not None and loaded[0].exists():
+            self.library = loaded[0]
+            cache.mark_used(loaded[0])
+            return loaded[1]
+        so = None
+        if index.exists():
+            so = directory / index.read_text().strip()
+            if not (so.name.startswith("engine_") and so.suffix == ".so" and so.exists()):
+                so = None
+        self.built_now = so is None
+        if so is None:
+            label = (f"{self.diagram.case}: generating and compiling the engine "
+                     f"(C, {Path(cc).name}; once per diagram structure)")
+            with phase(label):
+                sources = self.c_sources()
+                digest = hashlib.sha256()
+                for name in FUNCTIONS:
+                    flags = " ".join(OPTIMIZE[name] + CFLAGS)
+                    digest.update(f"{name} {flags}\n".encode())
+                    digest.update(sources[name].encode())
+                so = directory / f"engine_{digest.hexdigest()[:20]}.so"
+                if not so.exists():
+                    self._build_library(cc, sources, so)
+                codegen.write_atomically(index, so.name)
                 cache.prune_cache(directory)
-            cache.mark_used(so)
+        cache.mark_used(so)
+        cache.mark_used(index)
         self.library = so
-        return {name: ca.external(name, str(so)) for name in FUNCTIONS}
+        fn = {name: ca.external(name, str(so)) for name in FUNCTIONS}
+        _LOADED[str(index)] = (so, fn)
+        return fn
 
     @staticmethod
     def _build_library(cc: str, sources: dict[str, str], so: Path) -> None:
@@ -338,6 +370,12 @@ class Engine:
         ts = np.asarray(ts, dtype=float).ravel()
         m, md = self._mapped("monitor", ts.size)(ts[None, :], np.asarray(xs).T, self.theta)
         return np.asarray(m).T, np.asarray(md).T
+
+    def monitored(self, ts: np.ndarray, xs: np.ndarray) -> np.ndarray:
+        """The monitored signals alone, (n, n_monitored)."""
+        ts = np.asarray(ts, dtype=float).ravel()
+        m = self._mapped("monitored", ts.size)(ts[None, :], np.asarray(xs).T, self.theta)
+        return np.asarray(m).T
 
     # ------------------------------------------------------------------ integrating
     def integrator(self, tau: tuple[float, ...], method: str, rtol: float, atol: float,

@@ -72,7 +72,7 @@ FLUSH_WALL_S = 0.25
 #: a chunk's wall time the chunking aims at (chunks grow while faster, shrink while slower)
 CHUNK_WALL_S = (0.02, 0.08)
 #: the finest sub-sampling of an output interval for the peaks (points per interval)
-MAX_SUBSAMPLES = 64
+MAX_SUBSAMPLES = 4096
 #: ``method = "auto"`` on the compiled engine: the CVODES method and its tolerances
 #: relative to the scenario's (rtol, atol): CVODES' error control is not RK45's, and at
 #: the scenario's own tolerances it ends farther from the reference; these were chosen
@@ -278,32 +278,41 @@ class _PeakTracker:
         self.hi = np.maximum(self.hi, val.max(axis=0))
         self.lo = np.minimum(self.lo, m.min(axis=0))
 
-    def candidates(self, ts: np.ndarray, m: np.ndarray, md: np.ndarray
-                   ) -> tuple[list[int], list[float]]:
-        """Sub-sample indices and located instants that would raise a running peak (at most
-        one of each kind per signal and direction: the largest)."""
-        samples: list[int] = []
-        located: list[float] = []
+    def candidates(self, m: np.ndarray) -> tuple[list[int], list[int]]:
+        """From sub-samples ``m`` (n, n_monitored): the samples that would raise a running
+        peak (per signal and direction, the largest), and the samples around which an
+        extremum between samples could (a discrete local extremum within
+        :data:`PEAK_MARGIN` of the running peak): their neighbours' intervals are where
+        the extremum is located."""
+        samples: set[int] = set()
+        around: set[int] = set()
         val = np.where(self.signed, m, np.abs(m))
-        for cols, values, sign in ((slice(None), val, 1.0), (self.signed, -m, -1.0)):
-            record = self.hi if sign > 0 else -self.lo
-            idx = np.arange(m.shape[1])[cols]
-            for j in idx:
-                k = int(np.argmax(values[:, j]))
-                if values[k, j] > record[j]:
-                    samples.append(k)
-        i, j, tstar, value = _Hermite.extrema(ts, m, md)
-        if tstar.size:
-            up = np.where(self.signed[j], value, np.abs(value))
-            down = np.where(self.signed[j], -value, -np.inf)
-            best_up = np.maximum(self.hi, val.max(axis=0))
-            best_down = np.maximum(-self.lo, (-m).max(axis=0))
-            for score, best in ((up, best_up), (down, best_down)):
-                raise_ = score > best[j]
-                for col in np.unique(j[raise_]):
-                    sel = np.flatnonzero(raise_ & (j == col))
-                    located.append(float(tstar[sel[np.argmax(score[sel])]]))
-        return sorted(set(samples)), sorted(set(located))
+        for values, record, cols in ((val, self.hi, np.arange(m.shape[1])),
+                                     (-m, -self.lo, np.flatnonzero(self.signed))):
+            for j in cols:
+                v = values[:, j]
+                k = int(np.argmax(v))
+                if v[k] > record[j]:
+                    samples.add(k)
+                best = max(record[j], v[k])
+                if v.size < 3 or not np.isfinite(best):
+                    continue
+                inner = (v[1:-1] >= v[:-2]) & (v[1:-1] >= v[2:])
+                near = v[1:-1] >= best - PEAK_MARGIN * abs(best)
+                around.update((np.flatnonzero(inner & near) + 1).tolist())
+                # an extremum next to the chunk's ends
+                for e in (0, v.size - 1):
+                    if v[e] >= best - PEAK_MARGIN * abs(best):
+                        around.add(e)
+        return sorted(samples), sorted(around)
+
+
+#: how close to a running peak a sampled local extremum must come to be located
+PEAK_MARGIN = 0.05
+#: root-finding steps of a located extremum, and the change of the instant (relative to
+#: its sub-interval) at which it stops
+REFINE_STEPS = 8
+REFINE_TOL = 1e-9
 
 
 class _CvodesStepper:
@@ -324,7 +333,7 @@ class _CvodesStepper:
         self.gi = 0
         self.t = 0.0
         self.done = grid.size <= 1
-        self.intervals = 8  # output intervals of the next chunk (grows and shrinks)
+        self.intervals = 1  # output intervals of the next chunk (grows and shrinks)
         self.sub = 4  # sub-samples per output interval
         self.nfev = 0
         self.nsteps = 0
@@ -352,6 +361,63 @@ class _CvodesStepper:
             raise BudgetExceeded(f"more than {MAX_EVALS} right-hand-side evaluations at "
                                  f"t = {t0 + H:.6g} s")
         return np.asarray(out["xf"]).T
+
+    def _locate(self, ts, m, md, pairs) -> list[tuple[float, int, int]]:
+        """The extrema of the Hermite interpolants on the intervals ``pairs`` (index of the
+        interval's start in ``ts``) that would raise a running peak, the largest per
+        signal and direction: (t*, start index, column)."""
+        tr = self.peaks
+        best: dict[tuple[int, int], tuple[float, float, int]] = {}
+        for start in pairs:
+            _, cols, tstar, value = _Hermite.extrema(ts[start:start + 2], m[start:start + 2],
+                                                     md[start:start + 2])
+            for col, t_, v in zip(cols, tstar, value, strict=True):
+                col = int(col)
+                options = [(1, abs(v) if not tr.signed[col] else v, tr.hi[col])]
+                if tr.signed[col]:
+                    options.append((-1, -v, -tr.lo[col]))
+                for sign, score, record in options:
+                    if score > record and score > best.get((col, sign), (-np.inf,))[0]:
+                        best[(col, sign)] = (score, float(t_), int(start))
+        return sorted({(t_, start, col) for (col, _), (_, t_, start) in best.items()})
+
+    def _refine(self, t_a: float, x_a: np.ndarray, t_b: float, x_b: np.ndarray,
+                tstar: float, col: int) -> tuple[float, np.ndarray]:
+        """The instant in (t_a, t_b) where the monitored signal ``col`` has its extremum:
+        from the Hermite estimate ``tstar``, CVODES integrates to the estimate, m_dot
+        there replaces the end of the bracket of the same sign, and the Hermite root of
+        the smaller bracket is the next estimate (:data:`REFINE_STEPS` at most, until the
+        estimate moves less than :data:`REFINE_TOL` of the interval)."""
+        e = self.engine
+        m2, md2 = e.monitor(np.array([t_a, t_b]), np.vstack([x_a, x_b]))
+        ma, mda = m2[:, col].copy(), md2[:, col].copy()
+        width = t_b - t_a
+        x_star = x_a
+        for _ in range(REFINE_STEPS):
+            h = tstar - t_a
+            x_star = self._integrate(t_a, h, (1.0,), x_a)[-1] if h > 0 else x_a
+            m_s, md_s = (v[0, col] for v in e.monitor(np.array([tstar]), x_star[None, :]))
+            if md_s == 0.0:
+                break
+            if np.sign(md_s) == np.sign(mda[0]):
+                t_a, x_a = tstar, x_star
+                ma, mda = np.array([m_s, ma[1]]), np.array([md_s, mda[1]])
+            else:
+                t_b, x_b = tstar, x_star
+                ma, mda = np.array([ma[0], m_s]), np.array([mda[0], md_s])
+            if np.sign(mda[0]) == np.sign(mda[1]):
+                break
+            _, cols, roots, _ = _Hermite.extrema(np.array([t_a, t_b]), ma[:, None], mda[:, None])
+            if roots.size == 0:
+                break
+            new = float(roots[0])
+            moved = abs(new - tstar)
+            tstar = new
+            if moved <= REFINE_TOL * width:
+                h = tstar - t_a
+                x_star = self._integrate(t_a, h, (1.0,), x_a)[-1] if h > 0 else x_a
+                break
+        return tstar, x_star
 
     def advance(self, t_stop: float):
         grid, gi = self.grid, self.gi
@@ -391,25 +457,30 @@ class _CvodesStepper:
         # the peaks: sub-samples and located extrema that would raise a running peak
         all_t = np.concatenate([[t0], fine_t])
         all_x = np.vstack([self.x[None, :], X])
-        m, md = self.engine.monitor(all_t, all_x)
-        gm = m[k::k]
-        self.peaks.record(gm)
-        samples, located = self.peaks.candidates(all_t, m, md)
+        m = self.engine.monitored(all_t, all_x)
+        self.peaks.record(m[k::k])
+        samples, around = self.peaks.candidates(m)
         dense_t = [all_t[i] for i in samples]
         dense_x = [all_x[i] for i in samples]
-        for tstar in located:
-            j = int(np.searchsorted(all_t, tstar, side="right")) - 1
-            j = min(max(j, 0), all_t.size - 2)
-            h = tstar - all_t[j]
-            if h <= 0:
-                continue
-            xstar = self._integrate(float(all_t[j]), h, (1.0,), all_x[j])[-1]
-            dense_t.append(tstar)
-            dense_x.append(xstar)
+        if around:
+            near = sorted({j for i in around for j in (i - 1, i, i + 1) if 0 <= j < all_t.size})
+            near_t, near_x = all_t[near], all_x[near]
+            nm, nmd = self.engine.monitor(near_t, near_x)
+            # intervals between consecutive neighbours only
+            pairs = [n for n in range(len(near) - 1) if near[n + 1] == near[n] + 1]
+            located = self._locate(near_t, nm, nmd, pairs)
+            for tstar, j, col in located:
+                tstar, xstar = self._refine(float(near_t[j]), near_x[j], float(near_t[j + 1]),
+                                            near_x[j + 1], tstar, col)
+                dense_t.append(tstar)
+                dense_x.append(xstar)
         if dense_t:
-            dt = np.asarray(dense_t)
-            dx = np.asarray(dense_x)
-            self.peaks.record(self.engine.monitor(dt, dx)[0])
+            order = np.argsort(dense_t, kind="stable")
+            dt = np.asarray(dense_t)[order]
+            dx = np.asarray(dense_x)[order]
+            keep = np.concatenate([[True], np.diff(dt) > 0])
+            dt, dx = dt[keep], dx[keep]
+            self.peaks.record(self.engine.monitored(dt, dx))
         else:
             dt, dx = np.zeros(0), np.zeros((0, self.x.size))
         self.x = X[-1].copy()

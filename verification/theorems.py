@@ -62,9 +62,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import linalg, optimize
 
-from ..blocks.plant import PlantCore, contact
+from ..blocks.plant import PlantCore
 from ..blocks.ports import as_matrix
-from ..blocks.position import lyapunov
+from ..blocks.position import lyapunov_value
 from ..errors import ModelError
 from ..simulation.diagram import model_for, plant_model_for
 from ..simulation.runner import RunResult, simulate
@@ -181,7 +181,7 @@ def _lyapunov(run: RunResult, scenario: Scenario | None, adaptive: bool) -> np.n
     a_hat = np.asarray(run.signals["a_hat"], float) if adaptive else None
     for n in range(len(run.t)):
         at = a_hat[n] - a_true if adaptive else None
-        V[n] = lyapunov(model.ML(q[n]), s[n], e[n], Kp, at, Gi)
+        V[n] = lyapunov_value(model.ML(q[n]), s[n], e[n], Kp, at, Gi)
     return V
 
 
@@ -570,14 +570,13 @@ def _force_terms(run: RunResult, scenario: Scenario) -> dict[str, np.ndarray]:
     for i, ti in enumerate(run.t):
         x = np.concatenate((q[i], dw[i]))
         _, MJ, MB, Mn, _, lam_free, lam_gain = core.terms(x, scenario.alpha, scenario.beta)
-        contact(lam_free, lam_gain, up[i], lam0[i])
+        lam0[i] = lam_free + lam_gain @ up[i]
         wd, dwd, ddwd, q_guess = desired_w(model, scenario.reference, float(ti), q_guess)
         _, M1, _, _, _, Jw, _ = model.fn.plant(q[i], dw[i], model.p)
         w = model.fn.zeta(q[i], model.p)[0]
         ZM1 = np.linalg.solve(Jw @ np.linalg.solve(M1, Jw.T), Jw)
         v[i] = ZM1 @ (ddwd - K1 @ (dw[i] - dwd) - K0 @ (w - wd))
-        lam_h = np.empty(k)
-        contact(lam_free, lam_gain, u[i], lam_h)
+        lam_h = lam_free + lam_gain @ u[i]
         ddw = MB @ u[i] + MJ @ lam_h - Mn  # the plant's w_dd
         # the paper's (34) as printed: -Z M1 (e_w_dd + K1 e_w_d + K0 e_w)
         rhs34[i] = -ZM1 @ ((ddw - ddwd) + K1 @ (dw[i] - dwd) + K0 @ (w - wd))

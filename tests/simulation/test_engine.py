@@ -1,12 +1,13 @@
-"""The compiled engine (posforce.simulation.engine): the same numbers as the python engine.
+"""The engine (posforce.simulation.engine): the diagram as one CasADi Function.
 
-The compiled right-hand side equals python-control's own evaluation of the
-diagram; runs on both engines agree (tight tolerances: to 1e-8 of each signal's
-peak, start-up transient included; default tolerances: adaptive after 2 s to 1e-3,
-nonadaptive throughout to 1e-6); a user's own Python block runs on the python
-engine with one notice; a second process loads every compiled function from
-numba's cache; peaks are taken between output points; the recorder is fed
-between segments.
+Its right-hand side and outputs equal python-control's own evaluation of the
+diagram; control.input_output_response on the diagram agrees with a run; CVODES on
+it agrees with scipy's DOP853 at rtol 1e-10, peaks (located between output points)
+to 1e-8 against a 2 us sampling; new gains are new values, not a new library; an
+edited law is a new library and the old one is never loaded; a second process
+loads the library without building it; without a C compiler the engine runs on
+CasADi's virtual machine; a user's own Python block runs on the python engine
+with one notice; the recorder is fed between segments.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from posforce.blocks.ports import vec
 from posforce.errors import ScenarioError
 from posforce.simulation import runner
 from posforce.simulation.diagram import build_diagram
-from posforce.simulation.engine import NoKernel, compiled_engine
+from posforce.simulation.engine import Engine, NoLaw
 from posforce.simulation.evaluate import CompiledDiagram
 from posforce.simulation.runner import simulate
 from posforce.simulation.scenario import load_scenario, paper_scenario, scenario_from_dict
@@ -56,7 +57,7 @@ def _states(d, rng, n):
 @pytest.mark.parametrize(("case", "loop"), VARIANTS, ids=[f"{c}-{x}" for c, x in VARIANTS])
 def test_the_compiled_right_hand_side_equals_python_controls_evaluation(scenario, case, loop):
     d = build_diagram(scenario, case, force_loop=loop)
-    eng = compiled_engine(d)
+    eng = Engine(d)
     rng = np.random.default_rng(3)
     for t, x in [(0.0, d.x0.copy())] + _states(d, rng, 6):
         want = d.system._rhs(t, x, np.zeros(0))
@@ -71,7 +72,7 @@ def test_the_compiled_right_hand_side_equals_python_controls_evaluation(scenario
 def test_a_wrong_gain_in_the_compiled_engine_is_caught(scenario):
     """The comparison above can fail: the engine's parameters are its own arguments."""
     d = build_diagram(scenario, "nonadaptive")
-    eng = compiled_engine(d)
+    eng = Engine(d)
     eng.set_params({"pos_Kp": 1.01 * eng.compiled.params["pos_Kp"]})  # one per cent off
     x = d.x0.copy()
     x[7:11] = 0.5
@@ -79,96 +80,102 @@ def test_a_wrong_gain_in_the_compiled_engine_is_caught(scenario):
     assert np.max(np.abs(eng.rhs(0.5, x) - want)) > 1e-6 * np.max(np.abs(want))
 
 
-def test_new_gains_are_new_values_of_theta_not_a_new_compilation(scenario):
-    """A sweep over K_f: the same engine text and compiled rhs, the python-control answer
-    with the new gain; a change of shape is refused."""
+def test_new_gains_are_new_values_of_theta_not_a_new_library(scenario):
+    """A sweep over K_f: the same library, the python-control answer with the new gain; a
+    value of another shape is refused, naming the parameter."""
     d = build_diagram(scenario, "nonadaptive")
-    eng = compiled_engine(d)
+    eng = Engine(d)
     x = d.x0.copy()
     x[7:11] = 0.3
-    eng.rhs(0.2, x)
-    signatures = len(eng.module.rhs.signatures)
     for kf in (0.5, 2.0, 7.0):
         params = {"force_Kf": np.array([[kf]])}
         eng.set_params(params)
-        again = compiled_engine(d)
-        assert again.path == eng.path
+        again = Engine(d)
+        assert again.library == eng.library and not again.built_now
         d.system._update_params(params)  # python-control's own way to new parameters
         want = d.system._rhs(0.2, x, np.zeros(0))
         got = eng.rhs(0.2, x)
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.max(np.abs(want)))
-    assert len(eng.module.rhs.signatures) == signatures
-    assert "theta" in eng.path.read_text() and "force_Kf" not in eng.path.read_text()
-    with pytest.raises(ValueError, match="structure"):
+    assert "force_Kf" in eng.layout.slices
+    with pytest.raises(ValueError, match="pos_Kp"):
         eng.set_params({"pos_Kp": np.eye(2)})
 
 
-def test_the_compiled_integrator_steps_as_scipys_rk45(scenario):
-    """engine_rk45 is scipy's RK45 step for step: same evaluations, same trajectory."""
-    s = replace(scenario, horizon=0.3, method="RK45", segments=1)
-    fast = simulate(s, "nonadaptive", progress=False)
-    slow = simulate(s, "nonadaptive", progress=False, engine="python")
-    assert fast.summary["solver"] == "RK45 (compiled)" and slow.summary["solver"] == "RK45"
-    assert fast.extra["rhs_evaluations"] == slow.extra["rhs_evaluations"]
-    np.testing.assert_allclose(fast.signals["q"], slow.signals["q"], rtol=0, atol=1e-9)
+def _peaks_2us(s, case, rtol):
+    """The monitored signals' peaks from a 2 us sampling of scipy's DOP853 (dense output)
+    stepping the engine's right-hand side, over the whole horizon."""
+    from scipy.integrate import solve_ivp
 
-
-def _agree(a, b, rel, after=0.0, floor=1e-12):
-    """Every recorded signal within rel of its peak (plus ``floor``, for phi: roundoff on
-    the constraint, ~1e-13 m, whose 'peak' is noise)."""
-    keep = a.t >= after
-    np.testing.assert_array_equal(a.t, b.t)
-    for name in RECORDED:
-        x, y = a.signals[name][keep], b.signals[name][keep]
-        if not x.size:
-            continue
-        scale = max(float(np.max(np.abs(y))), 1e-300)
-        err = float(np.max(np.abs(x - y)))
-        assert err <= rel * scale + floor, (name, err, scale)
+    d = build_diagram(s, case)
+    eng = Engine(d)
+    sol = solve_ivp(eng.rhs, (0.0, s.horizon), d.x0, method="DOP853", rtol=rtol,
+                    atol=rtol * 1e-2, dense_output=True)
+    t = np.append(np.arange(0.0, s.horizon, 2e-6), s.horizon)
+    m = np.vstack([eng.monitored(t[i:i + 20000], sol.sol(t[i:i + 20000]).T)
+                   for i in range(0, t.size, 20000)])
+    # each extreme sample refined on a 2 ns sampling of the dense output around it
+    best = {}
+    for j in range(m.shape[1]):
+        for score in (np.abs(m[:, j]), m[:, j], -m[:, j]):
+            k = int(np.argmax(score))
+            tt = np.linspace(t[max(k - 1, 0)], t[min(k + 1, t.size - 1)], 2001)
+            fine = eng.monitored(tt, sol.sol(tt).T)[:, j]
+            best.setdefault(j, []).append(fine)
+    out = {}
+    for name, sl in eng.monitor_slices.items():
+        cols = range(sl.start, sl.stop)
+        v = [np.concatenate([m[:, j]] + best[j]) for j in cols]
+        out[name] = (np.array([np.abs(c).max() for c in v]), np.array([c.min() for c in v]),
+                     np.array([c.max() for c in v]))
+    return out, sol
 
 
 @pytest.mark.parametrize("case", ["nonadaptive", "adaptive"])
-def test_at_tight_tolerances_the_engines_agree_to_1e_8_of_each_peak(case):
-    """rtol 1e-10, atol 1e-12, against the python engine's DOP853, transient included.
+def test_the_engine_against_scipys_dop853_at_rtol_1e_10_peaks_to_1e_8(case):
+    """The default method (CVODES, at AUTO_TOLERANCE_FACTOR of the scenario's rtol 1e-10)
+    against scipy's DOP853 at rtol 1e-10 on the same Function, sampled every 2 us (each
+    extreme sample refined on a 2 ns sampling of DOP853's dense output): the summary's
+    peaks (located between the output points, see runner) agree to 1e-8 of each peak,
+    and so do the final states."""
+    s = replace(paper_scenario(), horizon=0.3, segments=1, rtol=1e-10, atol=1e-12,
+                method="auto")
+    run = simulate(s, case, progress=False)
+    assert run.engine == "compiled" and run.status == "completed"
+    ref, sol = _peaks_2us(s, case, 1e-10)
+    summ = run.summary
+    checks = [(summ[f"peak_abs_e{i + 1}"], ref["e"][0][i]) for i in range(3)]
+    checks += [(summ["peak_abs_e_lambda"], ref["e_lambda"][0][0]),
+               (summ["peak_abs_u_f"], ref["u_f"][0][0])]
+    checks += [(v, w) for v, w in zip(summ["peak_abs_torque_each"], ref["u"][0], strict=True)]
+    if case == "adaptive":
+        checks += [(summ["max_a_hat"][0], ref["a_hat"][2][0]),
+                   (summ["min_a_hat"][0], ref["a_hat"][1][0])]
+    for got, want in checks:
+        assert abs(got - want) <= 1e-8 * abs(want), (got, want)
+    x_end = sol.sol(s.horizon)
+    q_end = run.signals["q"][-1]
+    np.testing.assert_allclose(q_end, x_end[:7], rtol=0, atol=1e-8 * np.max(np.abs(x_end)))
 
-    The same solver on the compiled engine agrees to 1e-8; another solver (the compiled
-    RK45 and BDF, LSODA) too in the nonadaptive case, while in the adaptive transient the
-    reference's own integration error is larger than that (DOP853 at rtol 1e-10 and at
-    1e-12 differ by 6e-8 of the peak of b_hat), so there they agree to 1e-6.
-    """
-    s = replace(paper_scenario(), horizon=0.5, segments=2, rtol=1e-10, atol=1e-12)
-    ref = simulate(replace(s, method="DOP853"), case, engine="python", progress=False)
-    assert ref.engine == "python"
-    for method in ("DOP853", "RK45", "BDF", "LSODA"):
-        run = simulate(replace(s, method=method), case, engine="compiled", progress=False)
-        assert run.engine == "compiled"
-        assert run.summary["solver"].endswith("(compiled)") == (method in ("RK45", "BDF"))
-        rel = 1e-8 if method == "DOP853" or case == "nonadaptive" else 1e-6
-        _agree(run, ref, rel)
 
-
-def test_at_default_tolerances_the_engines_agree_after_the_transient():
-    """The default path (method auto: the compiled BDF nonadaptive, the compiled RK45
-    adaptive) against the python engine with scipy's solver of the same method.  (Two
-    different methods at rtol 1e-6 differ by their own errors, ~1e-6 of the peak: the
-    engines would not be what is compared.)"""
-    s = replace(paper_scenario(), horizon=4.0, segments=4)
-    assert s.method == "auto"
-    for case, rel, after in (("nonadaptive", 1e-6, 0.0), ("adaptive", 1e-3, 2.0)):
-        fast = simulate(s, case, progress=False)
-        method = runner.AUTO_METHODS[case]
-        assert fast.summary["solver"] == f"{method} (compiled) [auto]"
-        slow = simulate(replace(s, method=method), case, engine="python", progress=False)
-        assert slow.summary["solver"] == method
-        _agree(fast, slow, rel, after)
+def test_the_located_peaks_are_not_below_a_2us_sampling_at_default_tolerances():
+    """The default run's peaks over the adaptive start-up transient: never below the
+    2 us sampling of the same run's accuracy class by more than its own integration
+    error, and above what the 10 ms grid alone shows."""
+    s = replace(paper_scenario(), horizon=0.3, segments=1)
+    run = simulate(s, "adaptive", progress=False)
+    ref, _ = _peaks_2us(s, "adaptive", 1e-10)
+    for key, name in (("peak_abs_e_lambda", "e_lambda"), ("peak_abs_u_f", "u_f")):
+        want = ref[name][0][0]
+        assert abs(run.summary[key] - want) <= 1e-4 * want, (key, run.summary[key], want)
+        assert run.summary[key] > float(np.max(np.abs(run.signals[name])))
 
 
 def test_input_output_response_on_the_diagram_agrees_with_the_compiled_engine(scenario):
     s = replace(scenario, horizon=0.15, segments=1, output_dt=0.05)
     d = build_diagram(s, "adaptive")
     run = simulate(s, "adaptive", progress=False)
-    resp = ct.input_output_response(d.system, run.t, 0.0, d.x0, solve_ivp_method=s.method,
-                                    solve_ivp_kwargs={"rtol": s.rtol, "atol": s.atol},
+    resp = ct.input_output_response(d.system, run.t, 0.0, d.x0, solve_ivp_method="LSODA",
+                                    solve_ivp_kwargs={"rtol": 1e-8, "atol": 1e-10},
                                     return_x=True)
     q = resp.states[:7].T
     np.testing.assert_allclose(q, run.signals["q"], rtol=0, atol=1e-5)
@@ -194,8 +201,8 @@ def test_a_users_python_block_runs_on_the_python_engine_with_one_notice(scenario
     d = build_diagram(s, "nonadaptive")
     limit = 200.0
     sat = _saturated(d, limit)
-    with pytest.raises(NoKernel, match="saturation"):
-        compiled_engine(sat)
+    with pytest.raises(NoLaw, match="saturation"):
+        Engine(sat)
     capfd.readouterr()
     run = simulate(s, "nonadaptive", diagram=sat, progress=False)
     err = capfd.readouterr().err.strip().splitlines()
@@ -236,23 +243,6 @@ PROBE = textwrap.dedent("""
                 misses += sum(v.stats.cache_misses.values())
     print(json.dumps({"hits": hits, "misses": misses}))
 """)
-
-
-def test_a_second_process_loads_the_compiled_engine_from_the_cache():
-    import json
-
-    def run():
-        out = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True,
-                             timeout=900, check=True).stdout
-        return json.loads(out.strip().splitlines()[-1])
-
-    run()  # compiles what is not cached yet
-    second = run()
-    assert second["misses"] == 0, second
-    # the engine's entry points a compiled run calls (trace, the integrator's advance)
-    # load from the cache; the kernels and laws they call are linked into them and are
-    # not compiled again
-    assert second["hits"] >= 2, second
 
 
 def test_peaks_do_not_grow_when_the_output_grid_is_ten_times_finer():
@@ -308,119 +298,95 @@ def test_an_interrupt_keeps_everything_up_to_the_last_flush(monkeypatch, scenari
 def test_the_compiled_schedule_is_the_python_one(scenario):
     d = build_diagram(scenario, "adaptive")
     c = CompiledDiagram(d.system)
-    text = compiled_engine(d, c).path.read_text()
     names = [c.blocks[i]["name"] for i in c.rhs_order]
     assert names.index("plant") < names.index("position") < names.index("allocation")
-    assert "contact" not in names and "rhs = njit(cache=True)(rhs)" in text
+    assert "contact" not in names
+    eng = Engine(d, c)
+    assert eng.backend == "C" and eng.library.name.startswith("engine_")
 
 
-def _variant_mismatches(fn, model, rng) -> list[str]:
-    """The generated bundles whose numba variants (``name_nb``, the tracer's, and
-    ``name_into``, what the compiled kernels call, given arrays full of NaN that it must
-    overwrite) differ from the Python function (what the verification checks) at random
-    points; run as Python, a variant is the very code numba compiles."""
-    import inspect
-
-    sizes = {"q": 7, "dq": 7, "ddq": 7, "dw": 4, "zr_d": 3, "zr_dd": 3}
-    bad = []
-    for name in sorted(n[:-3] for n in vars(fn) if n.endswith("_nb")):
-        for _ in range(3):
-            args = [model.p if a == "p" else rng.uniform(-1.0, 1.0, sizes[a])
-                    for a in inspect.signature(getattr(fn, name)).parameters]
-            want = getattr(fn, name)(*args)
-            got = getattr(fn, name + "_nb")(*args)
-            into = tuple(np.full(w.shape, np.nan) for w in want)
-            getattr(fn, name + "_into")(*args, *into)
-            for variant, out in (("_nb", got), ("_into", into)):
-                if len(out) != len(want) or not all(
-                        g.shape == w.shape and np.allclose(g, w, rtol=1e-13, atol=1e-13)
-                        for g, w in zip(out, want, strict=True)):
-                    bad.append(name + variant)
-            if bad:
-                break
-    return bad
-
-
-def test_the_numba_variant_of_every_generated_function_equals_the_python_one(scenario):
-    model = build_diagram(scenario, "adaptive").model
-    rng = np.random.default_rng(5)
-    assert _variant_mismatches(model.fn, model, rng) == []
-    assert model.jit.plant_into.py_func is model.fn.plant_into  # what the kernels call
-
-
-def test_a_wrong_entry_in_a_numba_variant_is_caught(scenario, monkeypatch):
-    model = build_diagram(scenario, "adaptive").model
-    real = model.fn.plant_nb
-
-    def mutant(q, dw, p):
-        T, M1, *rest = real(q, dw, p)
-        M1 = M1.copy()
-        M1[3, 3] *= 1.0 + 1e-9
-        return (T, M1, *rest)
-
-    monkeypatch.setattr(model.fn, "plant_nb", mutant)
-    assert _variant_mismatches(model.fn, model, np.random.default_rng(5)) == ["plant_nb"]
-
-
-def test_an_entry_an_into_variant_leaves_unwritten_is_caught(scenario, monkeypatch):
-    """plant_into must write every entry (zeros included): the kernels' work arrays hold
-    the last evaluation's values."""
-    model = build_diagram(scenario, "adaptive").model
-    real = model.fn.plant_into
-
-    def mutant(q, dw, p, T, M1, *rest):
-        real(q, dw, p, T, M1, *rest)
-        M1[0, 3] = np.nan  # as if the entry were skipped
-
-    monkeypatch.setattr(model.fn, "plant_into", mutant)
-    assert _variant_mismatches(model.fn, model, np.random.default_rng(5)) == ["plant_into"]
-
-
-def test_a_run_compiles_no_bundle_that_compiled_code_does_not_call(scenario):
-    import re
-
-    from posforce.blocks.kernels import kernel_source
-
-    s = replace(scenario, horizon=0.05, segments=1)
-    run = simulate(s, "adaptive", progress=False)
-    assert run.engine == "compiled"
-    d = build_diagram(s, "adaptive")
-    jit = d.model.jit
-    # what compiled code calls: the kernels' fn.<bundle> and the tracer's drawing points
-    called = set(re.findall(r"\bfn\.(\w+)\(", kernel_source(d.model)))
-    assert called == {"plant_into", "position_into", "force_into", "allocation_into",
-                      "zeta_into", "tangent_into", "reduced"}
-    assert f"from {jit.__name__} import drawing" in compiled_engine(d).path.read_text()
-    # the others are dispatchers that were never compiled (numba compiles on first call)
-    for name in ("energy", "generalized", "linearized", "platform", "kinematics"):
-        assert getattr(jit, name).signatures == [], name
-        assert getattr(jit, name + "_into").signatures == [], name
-
-
-def test_method_auto_picks_the_faster_compiled_integrator_of_each_case(scenario):
+def test_method_auto_is_cvodes_with_each_cases_method(scenario):
     s = replace(scenario, horizon=0.1, segments=1, method="auto")
-    assert runner.AUTO_METHODS == {"nonadaptive": "BDF", "adaptive": "RK45"}
     adaptive = simulate(s, "adaptive", progress=False)
-    assert adaptive.summary["solver"] == "RK45 (compiled) [auto]"
+    assert adaptive.summary["solver"] == f"{runner.AUTO_METHODS['adaptive']} (C) [auto]"
     nonadaptive = simulate(s, "nonadaptive", progress=False)
-    assert nonadaptive.summary["solver"] == "BDF (compiled) [auto]"
+    assert nonadaptive.summary["solver"] == f"{runner.AUTO_METHODS['nonadaptive']} (C) [auto]"
     slow = simulate(s, "adaptive", progress=False, engine="python")
     assert slow.summary["solver"] == "LSODA [auto]"
-    rk = simulate(replace(s, method="RK45"), "adaptive", progress=False)
-    np.testing.assert_array_equal(rk.signals["q"], adaptive.signals["q"])
-    bdf = simulate(replace(s, method="BDF"), "nonadaptive", progress=False)
-    np.testing.assert_array_equal(bdf.signals["q"], nonadaptive.signals["q"])
+    assert runner.resolve_method("auto", "adaptive", True, "sensor") == runner.AUTO_SENSOR
 
 
-def test_method_auto_with_the_force_sensor_lag_is_the_compiled_bdf_in_both_cases(scenario):
-    """tau = 1 ms makes the loop stiff: the compiled RK45 would stall, BDF does not."""
+def test_scipys_solvers_run_on_the_same_function(scenario):
+    s = replace(scenario, horizon=0.1, segments=1, rtol=1e-9, atol=1e-11)
+    ref = simulate(replace(s, method="cvodes-bdf"), "nonadaptive", progress=False)
+    for method in ("RK45", "LSODA"):
+        run = simulate(replace(s, method=method), "nonadaptive", progress=False)
+        assert run.summary["solver"] == f"{method} (C)" and run.engine == "compiled"
+        np.testing.assert_allclose(run.signals["q"], ref.signals["q"], rtol=0, atol=1e-6)
+
+
+def test_the_sensor_loop_runs_on_cvodes_bdf(scenario):
+    """tau = 1 ms makes the loop stiff: BDF with the compiled Jacobian."""
     s = replace(scenario, horizon=0.05, segments=1, method="auto", force_loop="sensor")
-    assert runner.AUTO_SENSOR == "BDF"
     run = simulate(s, "nonadaptive", progress=False)
-    assert run.status == "completed" and run.summary["solver"] == "BDF (compiled) [auto]"
-    assert run.method == "BDF"
-    # the adaptive case resolves alike (its sensor engine compiles BDF for ~20 s: the
-    # resolution is what is checked, a run of BDF is test_engine_bdf's)
-    assert runner.resolve_method("auto", "adaptive", True, "sensor") == "BDF"
-    assert runner.resolve_method("auto", "adaptive", True, "exact") == "RK45"
-    assert runner.resolve_method("auto", "adaptive", False, "sensor") == "LSODA"
+    assert run.status == "completed" and run.method == runner.AUTO_SENSOR == "cvodes-bdf"
+
+
+CHILD = textwrap.dedent("""
+    import json, sys
+    from dataclasses import replace
+    import posforce.blocks.force as frc
+    if sys.argv[1] == "edited":
+        law = frc.force_law
+        frc.force_law = lambda v, lambda_d, Kf, lambda_h: 1.0001 * law(v, lambda_d, Kf, lambda_h)
+    from posforce.simulation.scenario import paper_scenario
+    from posforce.simulation.diagram import build_diagram
+    from posforce.simulation.engine import Engine
+    s = replace(paper_scenario(), force_loop="sensor")
+    d = build_diagram(s, "nonadaptive")
+    eng = Engine(d)
+    maps = open("/proc/self/maps").read()
+    loaded = sorted({line.split()[-1] for line in maps.splitlines()
+                     if "/engine_" in line and line.endswith(".so")})
+    print(json.dumps({"library": str(eng.library), "built": eng.built_now, "loaded": loaded,
+                      "rhs": list(eng.rhs(0.1, d.x0 + 0.01))}))
+""")
+
+
+def _child(*args, env=None):
+    import json
+
+    out = subprocess.run([sys.executable, "-c", CHILD, *args], capture_output=True, text=True,
+                         timeout=600, env=env)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1]), out.stderr
+
+
+def test_a_second_process_loads_the_library_without_building_it():
+    _child("original")
+    again, _ = _child("original")
+    assert not again["built"] and again["loaded"] == [again["library"]]
+
+
+def test_editing_a_law_builds_a_new_library_and_never_loads_the_old_one():
+    original, _ = _child("original")
+    edited, _ = _child("edited")
+    assert edited["library"] != original["library"]
+    assert original["library"] not in edited["loaded"]
+    assert edited["loaded"] == [edited["library"]]
+    assert not np.allclose(edited["rhs"], original["rhs"], rtol=1e-9, atol=0)
+
+
+def test_a_path_without_a_c_compiler_runs_on_the_virtual_machine(tmp_path):
+    import os
+
+    env = dict(os.environ, PATH=str(tmp_path))
+    env.pop("CC", None)
+    vm, err = _child("original", env=env)
+    lines = [line for line in err.strip().splitlines() if line]
+    assert len(lines) == 1 and "no C compiler" in lines[0] and "virtual machine" in lines[0]
+    assert vm["library"] == "None" and vm["loaded"] == []
+    compiled, _ = _child("original")
+    np.testing.assert_allclose(vm["rhs"], compiled["rhs"], rtol=1e-12, atol=1e-9)
+
+
