@@ -1,14 +1,15 @@
 """The cache of generated code (:func:`posforce.derivation.codegen.cache_dir`) within its bound.
 
 Every new diagram structure, constraint or set of unknowns is a new file in the cache
-(the model's generated code, ``model_*.py`` with its bytecode, and an engine's compiled
-library, ``engine_*.so``, 0.5-1 MB): without a bound the cache only grows.  :func:`write_generated` writes a new module and then prunes the cache
-down to ``$POSFORCE_CACHE_MAX_MB`` (default :data:`CACHE_MAX_MB`), least recently
-used first; :func:`load_generated` imports a module and marks it used (its access
-time; the modification time is kept).  A
-module used in the last :data:`CACHE_GRACE_S` seconds is never removed (another
-process may be loading it).  A removed module is generated and compiled again when
-it is next needed.  (Kept apart from :mod:`~posforce.derivation.codegen`, whose
+(the model's generated code, ``model_*.py`` with its bytecode, an engine's compiled
+library, ``engine_*.so``, and the index file naming it, ``index_*.key``): without a
+bound the cache only grows.  :func:`write_generated` writes a new module and the
+engine writes a new library, then the cache is pruned down to
+``$POSFORCE_CACHE_MAX_MB`` (default :data:`CACHE_MAX_MB`), least recently used first;
+:func:`load_generated` imports a module and marks it used (its access time; the
+modification time is kept).  A file used in the last :data:`CACHE_GRACE_S` seconds is
+never removed (another process may be loading it).  A removed file is generated and
+compiled again when it is next needed.  (Kept apart from :mod:`~posforce.derivation.codegen`, whose
 source is part of the generated model's cache key.)
 """
 

@@ -67,7 +67,7 @@ class CasadiModel:
     def __init__(self, module: types.ModuleType, n_zeta: int):
         self.module = module
         self.n_zeta = n_zeta
-        self._fn: dict[str, ca.Function] = {}
+        self.functions: dict[str, ca.Function] = {}
         self.outputs: dict[str, list[str]] = {}
         self.args: dict[str, list[str]] = {}
         self._source: dict = {}
@@ -86,9 +86,9 @@ class CasadiModel:
 
     def function(self, name: str) -> ca.Function:
         """The bundle ``name`` as a Function (built on first use)."""
-        if name not in self._fn:
+        if name not in self.functions:
             self._build(name, self._source[name], self.args[name])
-        return self._fn[name]
+        return self.functions[name]
 
     @property
     def fn(self) -> dict[str, ca.Function]:
@@ -109,7 +109,7 @@ class CasadiModel:
         names = [part.strip().split(" ")[0] for part in
                  doc.replace("Returns", "").rstrip(".").split("),") if part.strip()]
         self.outputs[name] = names
-        self._fn[name] = ca.Function(name, syms, list(outs), args, names)
+        self.functions[name] = ca.Function(name, syms, list(outs), args, names)
 
     def call(self, name: str, *args):
         """The bundle's matrices at symbolic (or numeric) arguments, as a tuple."""

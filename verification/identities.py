@@ -9,10 +9,11 @@ Three checks evaluate the software's own objects instead (``numeric``: the
 :class:`~posforce.derivation.numeric.NumericModel` whose generated module the
 blocks run, default: the one generated for the model's inputs):
 :func:`check_Z_inverse` and :func:`check_Z_annihilates_tangent` take the Z M1 the
-force block computes, by the very functions its compiled kernel calls (the
-generated ``fn.force_into`` and :func:`posforce.blocks.force.z_m1`, read from the
-kernel module: :func:`force_kernel_callees`), and :func:`check_generated_matches_symbolic`
-compares every generated function with the symbolic matrices at random points,
+force block computes, by the very functions its law calls (the CasADi Function of
+the generated ``force`` bundle and :func:`posforce.blocks.force.z_m1`:
+:func:`force_law_callees`), and :func:`check_generated_matches_symbolic`
+compares every generated function (and its CasADi Function) with the symbolic
+matrices at random points,
 which carries the identities proven symbolically over to the code that runs.
 
 Method: an identity is first attempted symbolically -- ``sp.expand`` of the
@@ -509,44 +510,38 @@ def _arrays(model, point: dict[sp.Symbol, float]) -> dict[str, np.ndarray]:
             for group, syms in _symbol_groups(model)}
 
 
-def force_kernel_callees(numeric) -> tuple:
-    """(force_into, z_m1): the two functions the force block's compiled kernel
-    (``force_out`` of :func:`posforce.blocks.kernels.kernels`) calls to compute Z M1 of
-    (23) -- the generated model's ``fn.force_into`` and :func:`posforce.blocks.force.z_m1`
-    -- read from the kernel module's globals, the names the kernel's code resolves.
-    Looked up at each call, so a mutant installed there is what the checks meet."""
-    from ..blocks.kernels import kernels
+def force_law_callees(numeric) -> tuple:
+    """(casadi model, z_m1): what the force block's law calls to compute Z M1 of (23) --
+    the CasADi Function of the generated model's ``force`` bundle
+    (``casadi_model(numeric).functions["force"]``, :mod:`posforce.derivation.symbolic`)
+    and :func:`posforce.blocks.force.z_m1` -- looked up at each call, so a mutant
+    installed there is what the checks meet (and what a force block built afterwards
+    is built from)."""
+    from ..blocks import force
+    from ..derivation.symbolic import casadi_model
 
-    kern = kernels(numeric)
-    return kern.fn.force_into, kern.z_m1
+    return casadi_model(numeric), force.z_m1
 
 
 def _force_block_z_m1(model, numeric, extra: Sequence[sp.MatrixBase], samples: int,
                       seed: int):
-    """At the sampled points: the force block's Z M1 (computed by the functions its
-    compiled kernel calls, :func:`force_kernel_callees`) and the symbolic ``extra``
-    matrices.
+    """At the sampled points: the force block's Z M1 (computed by the functions its law
+    calls, :func:`force_law_callees`, on numbers) and the symbolic ``extra`` matrices.
 
     Returns (list of (Z M1, *extra values), error text or None).
     """
-    from ..blocks.force import z_m1_work
+    import casadi as ca
 
-    force_into, z_m1 = force_kernel_callees(_software(model, numeric))
-    k, nw = model.Jw.shape
+    cm, z_m1 = force_law_callees(_software(model, numeric))
     points = sample_points(model, samples, seed)
     values = evaluate(model, list(extra), samples, seed)
     out = []
     for point, ex in zip(points, values, strict=True):
         a = _arrays(model, point)
-        M1, Jw = np.zeros((nw, nw)), np.zeros((k, nw))
-        B1inv_JwT, w = np.zeros((nw, k)), np.zeros(nw)
-        ZM1 = np.zeros((k, nw))
         try:
-            force_into(a["q"], a["p"], M1, Jw, B1inv_JwT, w)
-            z_m1(M1, Jw, ZM1, z_m1_work(k, nw))
-        except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
-            # a numeric failure of the software's Z M1 fails the check; anything else
-            # (a TypeError of a broken call) is a programming error and surfaces
+            M1, Jw, _, _ = cm.call("force", ca.DM(a["q"]), ca.DM(a["p"]))
+            ZM1 = np.array(ca.evalf(z_m1(ca.DM(M1), ca.DM(Jw))), dtype=float)
+        except (ArithmeticError, ValueError, RuntimeError) as exc:
             first = (str(exc).splitlines() or [""])[0]
             return [], f"the force block's Z M1 cannot be evaluated: {type(exc).__name__}: {first}"
         out.append((ZM1, *ex))
@@ -557,9 +552,9 @@ def check_Z_inverse(model=None, samples: int = DEFAULT_SAMPLES, seed: int = 0,
                     numeric=None) -> CheckResult:
     """Z J_w^T = I, (23), for the Z M1 the force block computes.
 
-    Z M1 comes from the software's own path: the functions the force block's compiled
-    kernel calls (:func:`force_kernel_callees`: the generated ``fn.force_into`` for M1,
-    J_w and :func:`posforce.blocks.force.z_m1`).  Z = (Z M1) M1^-1 and J_w are then
+    Z M1 comes from the software's own path: the functions the force block's law calls
+    (:func:`force_law_callees`: the CasADi Function of the generated ``force`` bundle for
+    M1, J_w and :func:`posforce.blocks.force.z_m1`).  Z = (Z M1) M1^-1 and J_w are then
     taken from the derivation (the symbolic M1, J_w), so a wrong M1 or J_w inside
     the force block's Z, or a wrong formula in ``z_m1``, makes the residual nonzero.
     """
@@ -577,7 +572,7 @@ def check_Z_inverse(model=None, samples: int = DEFAULT_SAMPLES, seed: int = 0,
         Z = np.linalg.solve(M1.T, ZM1.T).T  # (Z M1) M1^-1
         worst = max(worst, _max_abs(Z @ Jw.T - np.eye(k)))
     holds = bool(worst <= RTOL)
-    detail = ("Z M1 from the force kernel's fn.force_into and blocks.force.z_m1, M1 and J_w "
+    detail = ("Z M1 from the force law's casadi force bundle and blocks.force.z_m1, M1 and J_w "
               f"from the derivation; max |Z J_w^T - I| = {worst:.3g} over {samples} samples")
     return CheckResult(name, eq, holds, "numeric", worst, samples, detail)
 
@@ -606,7 +601,7 @@ def check_Z_annihilates_tangent(model=None, samples: int = DEFAULT_SAMPLES, seed
         worst_abs = max(worst_abs, r)
         worst_rel = max(worst_rel, r / max(1.0, _max_abs(ZM1) * _max_abs(L)))
     holds = bool(worst_rel <= RTOL)
-    detail = ("Z M1 from the force kernel's fn.force_into and blocks.force.z_m1, L from the "
+    detail = ("Z M1 from the force law's casadi force bundle and blocks.force.z_m1, L from the "
               f"derivation; max |Z M1 L| = {worst_abs:.3g}, relative {worst_rel:.3g} over "
               f"{samples} samples (does not see a wrong M1 inside Z: J_w L = 0 already "
               "annihilates any (J_w X J_w^T)^-1 J_w)")
@@ -617,18 +612,12 @@ def _bundle_arguments(args, a: dict[str, np.ndarray]) -> list[np.ndarray]:
     return [a[name] for name, _ in args]
 
 
-def kernel_into_functions(numeric) -> list[str]:
-    """The ``_into`` variants of the generated model the blocks' compiled kernels call
-    (the names ``fn.<bundle>_into`` in the code of every model kernel,
-    :data:`posforce.blocks.kernels._TEMPLATES`)."""
-    from ..blocks import kernels as kernels_module
-    from ..derivation.codegen import INTO_SUFFIX
+def casadi_functions(numeric) -> list[str]:
+    """The bundles of the generated model as CasADi Functions
+    (:mod:`posforce.derivation.symbolic`): what the blocks' laws are built from."""
+    from ..derivation.symbolic import casadi_model
 
-    kernels_module.kernel_source(numeric)  # the blocks register their kernels on import
-    jit = numeric.jit
-    names = {n for f in kernels_module._TEMPLATES for n in f.__code__.co_names
-             if n.endswith(INTO_SUFFIX) and hasattr(jit, n)}
-    return sorted(names)
+    return casadi_model(numeric).names
 
 
 def check_generated_matches_symbolic(model=None, samples: int = DEFAULT_SAMPLES // 4,
@@ -639,18 +628,18 @@ def check_generated_matches_symbolic(model=None, samples: int = DEFAULT_SAMPLES 
     ``model``'s inputs) are called at random points and compared, output by output,
     with the matrices of :func:`posforce.derivation.bundles.bundles` of ``model``
     evaluated by ``sympy.lambdify``: the list-returning ``fn.<bundle>`` (the Python
-    API, the verification) and the numba-compiled ``<bundle>_into`` that the blocks'
-    compiled kernels call (:func:`kernel_into_functions`, from ``numeric.jit``, looked
-    up at call time).  This carries the identities proven on the symbolic model over
+    API, the verification) and the same bundle as a CasADi Function, what the blocks'
+    laws are built from (:func:`casadi_functions`, ``casadi_model(numeric).functions``,
+    looked up at call time).  This carries the identities proven on the symbolic model over
     to the code that runs (a stale cache, a codegen slip, a tampered file).
     """
     from ..derivation.bundles import bundles
-    from ..derivation.codegen import INTO_SUFFIX
+    from ..derivation.symbolic import casadi_model
 
     M = _model(model)
     software = _software(M, numeric)
-    fn, jit = software.fn, software.jit
-    into = set(kernel_into_functions(software))
+    fn, cm = software.fn, casadi_model(software)
+    into = set(casadi_functions(software))
     spec = bundles(M)
     points = sample_points(M, samples, seed)
     worst_rel, worst_abs, where = 0.0, 0.0, ""
@@ -665,9 +654,8 @@ def check_generated_matches_symbolic(model=None, samples: int = DEFAULT_SAMPLES 
         mats = [sp.Matrix(o[1]) for o in outputs]
         f_sym = sp.lambdify(syms, mats, modules="numpy", cse=True)
         variants = [(bname, getattr(fn, bname), False)]
-        if bname + INTO_SUFFIX in into:
-            variants.append((f"jit.{bname}{INTO_SUFFIX}", getattr(jit, bname + INTO_SUFFIX),
-                             True))
+        if bname in into:
+            variants.append((f"casadi.{bname}", cm.function(bname), True))
         n_outputs += len(outputs)
         for point in points:
             a = _arrays(M, point)
@@ -677,13 +665,12 @@ def check_generated_matches_symbolic(model=None, samples: int = DEFAULT_SAMPLES 
             for label, f_gen, writes in variants:
                 try:
                     if writes:
-                        got = [np.zeros(m.shape[0]) if m.shape[1] == 1 and len(o) < 3
-                               else np.zeros(m.shape) for o, m in zip(outputs, mats,
-                                                                      strict=True)]
-                        f_gen(*vec, *got)
+                        res = f_gen(*vec)
+                        got = [np.asarray(r) for r in (res if isinstance(res, (list, tuple))
+                                                       else [res])]
                     else:
                         got = f_gen(*vec)
-                except (ArithmeticError, ValueError, TypeError) as exc:
+                except (ArithmeticError, ValueError, TypeError, RuntimeError) as exc:
                     return failed(f"{label}: {type(exc).__name__}: {exc}")
                 for (oname, *_), g, w, m in zip(outputs, got, want, mats, strict=True):
                     w = np.asarray(w, dtype=float).reshape(m.shape)
@@ -698,7 +685,7 @@ def check_generated_matches_symbolic(model=None, samples: int = DEFAULT_SAMPLES 
                         worst_rel, worst_abs, where = rel, err, f"{label}.{oname}"
     holds = bool(worst_rel <= RTOL)
     detail = (f"{n_outputs} outputs of {len(spec)} generated functions and of the "
-              f"{len(into)} compiled _into variants the kernels call ({', '.join(sorted(into))})"
+              f"{len(into)} CasADi Functions the blocks' laws are built from"
               f" at {samples} random points: max |generated - symbolic| relative "
               f"{worst_rel:.3g}"
               + (f" (at {where}, absolute {worst_abs:.3g})" if where else "")

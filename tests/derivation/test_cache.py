@@ -17,11 +17,14 @@ DAY = 86400.0
 
 
 def _module(cache: Path, stem: str, size: int, used_days_ago: float) -> list[Path]:
-    """A generated module with its bytecode and numba files (``size`` bytes each)."""
+    """A generated module with its bytecode (``size`` bytes each), or an engine's library."""
     pycache = cache / "__pycache__"
     pycache.mkdir(parents=True, exist_ok=True)
-    files = [cache / f"{stem}.py", pycache / f"{stem}.cpython-311.pyc",
-             pycache / f"{stem}.rhs_into-82.py311.nbi", pycache / f"{stem}.rhs_into-82.py311.1.nbc"]
+    if stem.startswith("engine_"):
+        files = [cache / f"{stem}.so"]
+        size *= 2  # one file where a module has two
+    else:
+        files = [cache / f"{stem}.py", pycache / f"{stem}.cpython-311.pyc"]
     for f in files:
         f.write_bytes(b"x" * size)
     when = time.time() - used_days_ago * DAY
@@ -29,7 +32,7 @@ def _module(cache: Path, stem: str, size: int, used_days_ago: float) -> list[Pat
     return files
 
 
-def test_loading_a_generated_module_marks_it_used_and_keeps_numbas_key(tmp_path):
+def test_loading_a_generated_module_marks_it_used_and_keeps_its_mtime(tmp_path):
     path = tmp_path / "model_0123.py"
     path.write_text("VALUE = 42\n")
     long_ago = time.time() - 30 * DAY
@@ -37,20 +40,20 @@ def test_loading_a_generated_module_marks_it_used_and_keeps_numbas_key(tmp_path)
     mtime = path.stat().st_mtime_ns
     assert cache.load_generated(path).VALUE == 42
     assert time.time() - path.stat().st_atime < 60  # used now
-    assert path.stat().st_mtime_ns == mtime  # numba's cache index is keyed on it
+    assert path.stat().st_mtime_ns == mtime
 
 
 def test_the_cache_is_pruned_least_recently_used_first_down_to_its_bound(tmp_path):
-    old = _module(tmp_path, "kernels_aaaa", 1000, used_days_ago=10)
+    old = _module(tmp_path, "model_aaaa", 1000, used_days_ago=10)
     older_engine = _module(tmp_path, "engine_bbbb", 1000, used_days_ago=3)
     recent = _module(tmp_path, "engine_cccc", 1000, used_days_ago=2)
     other = tmp_path / "notes.py"  # not generated: never touched
     other.write_text("x = 1\n")
-    removed = cache.prune_cache(tmp_path, max_bytes=4500)
+    removed = cache.prune_cache(tmp_path, max_bytes=2500)
     assert removed == [old[0], older_engine[0]]
     assert not any(f.exists() for f in old + older_engine)
     assert all(f.exists() for f in recent) and other.exists()
-    assert sum(e[3] for e in cache.cache_entries(tmp_path)) == 4000
+    assert sum(e[3] for e in cache.cache_entries(tmp_path)) == 2000
 
 
 def test_a_module_used_within_the_grace_period_is_never_pruned(tmp_path):
@@ -66,19 +69,20 @@ def test_writing_a_new_generated_module_prunes_the_cache(tmp_path, monkeypatch):
     assert not stale[0].exists() and (tmp_path / "model_ffff.py").exists()
 
 
-def test_a_real_engines_compiled_files_are_counted_with_it():
-    # the naming the pruning relies on, checked against numba's own cache files
+def test_a_real_engines_library_is_a_cache_entry():
+    # the naming the pruning relies on, checked against a real engine's library
     from posforce.simulation.diagram import build_diagram
-    from posforce.simulation.engine import compiled_engine
+    from posforce.simulation.engine import Engine
     from posforce.simulation.scenario import paper_scenario
 
-    engine = compiled_engine(build_diagram(paper_scenario(), "nonadaptive"))
-    engine.trace([0.0], engine.diagram.x0[None, :])  # compiled, or loaded from numba's cache
-    entry = next(e for e in cache.cache_entries(engine.path.parent) if e[0] == engine.path)
-    names = [f.name for f in entry[1]]
-    assert any(n.startswith(f"{engine.path.stem}.trace-") and n.endswith(".nbi") for n in names)
-    assert entry[3] > engine.path.stat().st_size
+    engine = Engine(build_diagram(paper_scenario(), "nonadaptive"))
+    entries = cache.cache_entries(engine.library.parent)
+    entry = next(e for e in entries if e[0] == engine.library)
+    assert entry[3] == engine.library.stat().st_size > 0
     assert time.time() - entry[2] < 3600  # just used
+    # and the index file that names it
+    assert any(e[0].name.startswith("index_") and e[0].read_text().strip() == engine.library.name
+               for e in entries)
 
 
 def _cli(*args, cache: Path, **env) -> subprocess.CompletedProcess:
@@ -92,12 +96,12 @@ def test_the_cache_command_reports_prunes_and_clears(tmp_path):
     _module(tmp_path, "engine_1111", 300_000, used_days_ago=5)
     _module(tmp_path, "engine_2222", 300_000, used_days_ago=4)
     shown = _cli(cache=tmp_path)
-    assert shown.returncode == 0 and "2 generated modules, 2.4 MB" in shown.stdout, shown
-    pruned = _cli("--prune", cache=tmp_path, POSFORCE_CACHE_MAX_MB="1.5")
+    assert shown.returncode == 0 and "2 generated modules, 1.2 MB" in shown.stdout, shown
+    pruned = _cli("--prune", cache=tmp_path, POSFORCE_CACHE_MAX_MB="0.9")
     assert pruned.returncode == 0 and "removed 1 least recently used" in pruned.stdout, pruned
-    assert not (tmp_path / "engine_1111.py").exists() and (tmp_path / "engine_2222.py").exists()
+    assert not (tmp_path / "engine_1111.so").exists() and (tmp_path / "engine_2222.so").exists()
     cleared = _cli("--clear", cache=tmp_path)
-    assert cleared.returncode == 0 and "removed 1 generated modules, 1.2 MB" in cleared.stdout
+    assert cleared.returncode == 0 and "removed 1 generated modules, 0.6 MB" in cleared.stdout
     assert not list(tmp_path.rglob("engine_*"))
 
 

@@ -15,7 +15,6 @@ import control as ct
 import numpy as np
 import pytest
 
-from posforce.blocks.ports import block
 from posforce.errors import AlgebraicLoopError
 from posforce.simulation.diagram import build_diagram
 from posforce.simulation.evaluate import CompiledDiagram
@@ -95,7 +94,7 @@ def test_every_input_is_connected(diagrams, case, loop):
         f"{b}.{s}" for b, s in [("plant", "phi[0]"), ("position", "e[0]"), ("position", "e[1]"),
                                 ("position", "e[2]"), ("position", "s[0]"),
                                 ("position", "s[1]"), ("position", "s[2]"),
-                                ("contact", "lambda_h[0]")]
+                                ("contact", "lambda_h[0]"), ("reference", "residual[0]")]
     }
     # every input has exactly one source, and the source is a block output
     cmap = np.asarray(system.connect_map)
@@ -158,10 +157,9 @@ def test_compiled_evaluation_equals_python_control(diagrams, case, loop):
 
 def _two_block_loop():
     """a = b + 1 and b = 2 a, both static with feedthrough: no fixed point iteration converges."""
-    a = block(None, lambda t, x, u, p: u + 1.0, name="blockA", inputs=["b"], outputs=["a"],
-              feedthrough=True)
-    b = block(None, lambda t, x, u, p: 2.0 * u, name="blockB", inputs=["a"], outputs=["b"],
-              feedthrough=True)
+    a = ct.nlsys(None, lambda t, x, u, p: u + 1.0, name="blockA", inputs=["b"], outputs=["a"])
+    b = ct.nlsys(None, lambda t, x, u, p: 2.0 * u, name="blockB", inputs=["a"], outputs=["b"])
+    a.feedthrough = b.feedthrough = True
     return ct.interconnect([a, b], inplist=[], outlist=["a", "b"], name="loop",
                            check_unused=False)
 
@@ -177,10 +175,10 @@ def test_feedthrough_cycle_is_an_algebraic_loop():
     with pytest.raises(RuntimeError, match="algebraic loop"):
         system._rhs(0.0, np.zeros(0), np.zeros(0))
     # declared without feedthrough, the same wiring is scheduled (a state-only block)
-    c = block(lambda t, x, u, p: -x + u, lambda t, x, u, p: x, name="blockC", inputs=["b"],
-              outputs=["a"], states=1, feedthrough=False)
-    b = block(None, lambda t, x, u, p: 2.0 * u, name="blockB", inputs=["a"], outputs=["b"],
-              feedthrough=True)
+    c = ct.nlsys(lambda t, x, u, p: -x + u, lambda t, x, u, p: x, name="blockC", inputs=["b"],
+                 outputs=["a"], states=1)
+    b = ct.nlsys(None, lambda t, x, u, p: 2.0 * u, name="blockB", inputs=["a"], outputs=["b"])
+    c.feedthrough, b.feedthrough = False, True
     ok = ct.interconnect([c, b], inplist=[], outlist=["a", "b"], check_unused=False)
     compiled = CompiledDiagram(ok)
     x = np.array([0.5])

@@ -1,7 +1,8 @@
 """Mutants of the software's real objects, for the tests that show a check can fail.
 
 Each mutant is installed with ``monkeypatch.setattr`` on the attribute the software
-itself reads (an attribute of the generated module, of :mod:`posforce.blocks.force`),
+itself reads (an attribute of the generated module, an entry of the CasADi model's
+``functions``, an attribute of :mod:`posforce.blocks.force`),
 so the check under test meets it on the path the simulation takes.
 """
 
@@ -15,7 +16,7 @@ import numpy as np
 
 
 def with_wrong_M1(force, M1_wrong):
-    """The generated ``force(q, p)`` with M1 replaced by ``M1_wrong(M1)``."""
+    """The generated ``force(q, p)`` (Python) with M1 replaced by ``M1_wrong(M1)``."""
 
     def mutant(q, p):
         M1, Jw, B1inv_JwT, w = force(q, p)
@@ -24,32 +25,39 @@ def with_wrong_M1(force, M1_wrong):
     return mutant
 
 
-def into_with_wrong_M1(force_into, M1_wrong):
-    """The generated ``force_into(q, p, M1, Jw, B1inv_JwT, w)`` (what the force block's
-    kernel calls) writing ``M1_wrong(M1)`` into M1."""
+def casadi_force_with(cm, change):
+    """The CasADi Function of the generated ``force`` bundle (what the force block's law
+    calls) with its outputs (M1, Jw, B1inv_JwT, w) passed through ``change``."""
+    import casadi as ca
 
-    def mutant(q, p, M1, Jw, B1inv_JwT, w):
-        force_into(q, p, M1, Jw, B1inv_JwT, w)
-        M1[:, :] = M1_wrong(M1.copy())
+    real = cm.function("force")
+    q, p = ca.SX.sym("q", 7), ca.SX.sym("p", 13)
+    outs = change(*real.call([q, p]))
+    return ca.Function("force", [q, p], list(outs), ["q", "p"], ["M1", "Jw", "B1inv_JwT", "w"])
 
-    return mutant
+
+def wrong_M1(M1_wrong):
+    """A ``change`` for :func:`casadi_force_with`: M1 replaced by ``M1_wrong(M1)``."""
+    import casadi as ca
+
+    def change(M1, Jw, B, w):
+        return ca.SX(ca.DM(np.asarray(M1_wrong(None), dtype=float))), Jw, B, w
+
+    return change
 
 
-def into_with_reversed_Jw(force_into):
-    """The generated ``force_into`` writing J_w with its columns in reverse order (the
+def reversed_Jw(M1, Jw, B, w):
+    """A ``change`` for :func:`casadi_force_with`: J_w with its columns in reverse order (the
     constraint's gradient put on the wrong coordinates)."""
-
-    def mutant(q, p, M1, Jw, B1inv_JwT, w):
-        force_into(q, p, M1, Jw, B1inv_JwT, w)
-        Jw[:, :] = Jw[:, ::-1].copy()
-
-    return mutant
+    return M1, Jw[:, [3, 2, 1, 0]], B, w
 
 
-def unweighted_z_m1(M1, Jw, out, work):
-    """(J_w J_w^T)^-1 J_w M1 into ``out``: the Z M1 of the unweighted pseudo-inverse (also
-    a left inverse of J_w^T, but not the Z of (23)); the signature of blocks.force.z_m1."""
-    out[:, :] = np.linalg.solve(Jw @ Jw.T, Jw) @ M1
+def unweighted_z_m1(M1, Jw):
+    """(J_w J_w^T)^-1 J_w M1: the Z M1 of the unweighted pseudo-inverse (also a left
+    inverse of J_w^T, but not the Z of (23)); the signature of blocks.force.z_m1."""
+    import casadi as ca
+
+    return ca.mtimes(ca.solve(ca.mtimes(Jw, Jw.T), Jw), M1)
 
 
 class _DropLastTerm(ast.NodeTransformer):

@@ -216,17 +216,17 @@ def test_ML_skew_check_rejects_a_doubled_CL(M):
 def test_Z_of_the_force_block_is_a_left_inverse_of_the_constraint_jacobian_transpose(M):
     result = ids.check_Z_inverse(M)
     assert_holds(result)
-    assert "fn.force_into and blocks.force.z_m1" in result.detail
+    assert "casadi force bundle and blocks.force.z_m1" in result.detail
 
 
 @pytest.mark.parametrize("wrong", [lambda M1: 7.0 * np.eye(4),
                                    lambda M1: np.diag([1.0, 2.0, 3.0, 4.0])],
                          ids=["7 I", "diag(1, 2, 3, 4)"])
 def test_a_wrong_inertia_inside_Z_is_caught(M, numeric, monkeypatch, wrong):
-    # the generated force_into is what the force block's kernel calls: break its M1
-    force_into, _ = ids.force_kernel_callees(numeric)
-    monkeypatch.setattr(numeric.jit, "force_into", mutants.into_with_wrong_M1(force_into, wrong))
-    assert ids.force_kernel_callees(numeric)[0] is not force_into  # the kernel's fn.force_into
+    # the CasADi force bundle is what the force block's law calls: break its M1
+    cm, _ = ids.force_law_callees(numeric)
+    mutant = mutants.casadi_force_with(cm, mutants.wrong_M1(wrong))
+    monkeypatch.setitem(cm.functions, "force", mutant)
     result = ids.check_Z_inverse(M, numeric=numeric)
     assert_fails(result)
     assert result.residual > 1e-3
@@ -236,8 +236,8 @@ def test_a_wrong_inertia_inside_Z_is_caught(M, numeric, monkeypatch, wrong):
 
 
 def test_a_wrong_Jw_inside_Z_is_caught(M, numeric, monkeypatch):
-    force_into, _ = ids.force_kernel_callees(numeric)
-    monkeypatch.setattr(numeric.jit, "force_into", mutants.into_with_reversed_Jw(force_into))
+    cm, _ = ids.force_law_callees(numeric)
+    monkeypatch.setitem(cm.functions, "force", mutants.casadi_force_with(cm, mutants.reversed_Jw))
     assert_fails(ids.check_Z_inverse(M, numeric=numeric))
     assert_fails(ids.check_Z_annihilates_tangent(M, numeric=numeric))
 
@@ -249,57 +249,36 @@ def test_Z_of_the_force_block_annihilates_tangent_motion(M):
 def test_the_unweighted_pseudo_inverse_in_the_force_block_is_caught_by_Z_M1_L(M, numeric,
                                                                              monkeypatch):
     # (J_w J_w^T)^-1 J_w is also a left inverse of J_w^T, but not the Z of (23); installed
-    # where the force kernel's code finds z_m1 (its module's global)
-    from posforce.blocks.kernels import kernels
-
-    monkeypatch.setattr(kernels(numeric), "z_m1", mutants.unweighted_z_m1)
-    assert ids.force_kernel_callees(numeric)[1] is mutants.unweighted_z_m1
+    # where the force law finds z_m1 (its module's global)
+    monkeypatch.setattr(force_block, "z_m1", mutants.unweighted_z_m1)
+    assert ids.force_law_callees(numeric)[1] is mutants.unweighted_z_m1
     assert ids.check_Z_inverse(M, numeric=numeric).holds
     assert_fails(ids.check_Z_annihilates_tangent(M, numeric=numeric))
 
 
-def test_the_Z_checks_evaluate_the_objects_a_diagram_evaluation_calls(M, monkeypatch):
-    # the force block of the paper's closed loop: its compiled kernel resolves fn.force_into
-    # and z_m1 from its module's globals, which are the objects the Z checks call
-    from posforce.blocks.force import z_m1_work
-    from posforce.blocks.kernels import kernels
+def test_the_Z_checks_evaluate_the_objects_a_force_block_is_built_from(M, monkeypatch):
+    # the force block of the paper's closed loop is built by calling the CasADi force bundle
+    # and z_m1 (looked up in the force module); the Z checks call the same objects
+    from posforce.derivation.symbolic import casadi_model
     from posforce.simulation.diagram import build_diagram
     from posforce.simulation.scenario import paper_scenario
 
-    diagram = build_diagram(paper_scenario())
-    numeric = diagram.controller_model
-    block = next(b for b in diagram.system.syslist if b.name == "force")
-    out_kernel, _, pack = block.kernel
-    kern = kernels(numeric)
-    assert out_kernel is kern.force_out
-    names = out_kernel.py_func.__code__.co_names
-    assert "force_into" in names and "z_m1" in names
-    glob = out_kernel.py_func.__globals__
-    force_into, z_m1 = ids.force_kernel_callees(numeric)
-    assert glob["fn"] is numeric.jit and glob["fn"].force_into is force_into
-    assert glob["z_m1"] is z_m1 is force_block.z_m1
-    # a diagram evaluation: the force kernel's own work arrays then hold the M1, J_w and
-    # Z M1 it computed at the initial state, which the checked objects reproduce
-    diagram.system.output(0.0, diagram.x0, np.zeros(0))
-    work = pack(block.params)[-1]
-    M1_k, Jw_k, ZM1_k = work[1], work[2], work[5]
-    q0 = diagram.x0[:7]
-    M1, Jw, B, w = np.zeros((4, 4)), np.zeros((1, 4)), np.zeros((4, 1)), np.zeros(4)
-    force_into(q0, numeric.p, M1, Jw, B, w)
-    ZM1 = np.zeros((1, 4))
-    z_m1(M1, Jw, ZM1, z_m1_work(1))
-    assert np.array_equal(M1, M1_k) and np.array_equal(Jw, Jw_k)
-    assert np.allclose(ZM1, ZM1_k, rtol=1e-14, atol=0) and np.any(ZM1 != 0)
-    # and the check calls them: a spy installed where the kernel's code looks them up
+    numeric = build_diagram(paper_scenario()).controller_model
+    cm, z_m1 = ids.force_law_callees(numeric)
+    assert cm is casadi_model(numeric) and z_m1 is force_block.z_m1
     calls = []
 
-    def spy(q, p, *outs):
-        calls.append(q.copy())
-        force_into(q, p, *outs)
+    def spy(M1, Jw):
+        calls.append(type(M1).__name__)
+        return z_m1(M1, Jw)
 
-    monkeypatch.setattr(numeric.jit, "force_into", spy)
+    monkeypatch.setattr(force_block, "z_m1", spy)
+    diagram = build_diagram(paper_scenario())  # the force block's law is built through it
+    assert calls == ["SX"]
     ids.check_Z_inverse(M, samples=3, numeric=numeric)
-    assert len(calls) == 3 and not np.allclose(calls[0], calls[1])  # 3 distinct points
+    assert calls == ["SX", "DM", "DM", "DM"]  # 3 points, on numbers
+    block = next(b for b in diagram.system.syslist if b.name == "force")
+    assert "force_Kf" in block.law.layout.slices
 
 
 # --------------------------------------------------------------- generated code
@@ -307,7 +286,7 @@ def test_the_generated_functions_equal_the_symbolic_matrices(M):
     result = ids.check_generated_matches_symbolic(M, samples=4)
     assert_holds(result)
     assert "13 generated functions" in result.detail
-    assert "6 compiled _into variants the kernels call" in result.detail
+    assert "13 CasADi Functions the blocks' laws are built from" in result.detail
 
 
 @pytest.mark.parametrize("function, output, index", [("plant", "n1", (0,)),
@@ -322,21 +301,24 @@ def test_a_dropped_coriolis_term_in_the_generated_code_is_caught(M, numeric, mon
     assert f"{function}.{output}" in result.detail
 
 
-def test_a_wrong_entry_in_a_compiled_into_variant_the_kernels_call_is_caught(M, numeric,
-                                                                             monkeypatch):
-    # the plant's kernel calls jit.plant_into: one entry of C1 w_dot + D1 off by 1e-6
-    assert "plant_into" in ids.kernel_into_functions(numeric)
-    real = numeric.jit.plant_into
+def test_a_wrong_entry_in_a_casadi_function_the_blocks_call_is_caught(M, numeric, monkeypatch):
+    # the plant's law is built from the CasADi plant bundle: one entry of C1 w_dot + D1
+    # off by 1e-6
+    import casadi as ca
 
-    def mutant(*args):
-        real(*args)
-        n1 = args[5]  # q, dw, p, then the outputs T, M1, n1, B1, phi, Jw, Jwdot_dw
-        n1[0] += 1e-6 * (1.0 + abs(n1[0]))
+    from posforce.derivation.symbolic import casadi_model
 
-    monkeypatch.setattr(numeric.jit, "plant_into", mutant)
+    cm = casadi_model(numeric)
+    assert "plant" in ids.casadi_functions(numeric)
+    real = cm.function("plant")
+    args = [ca.SX.sym(n, real.size1_in(i)) for i, n in enumerate(real.name_in())]
+    outs = real.call(args)
+    outs[2] = outs[2] + ca.vertcat(1e-6 * (1.0 + ca.fabs(outs[2][0])), ca.SX.zeros(3))
+    mutant = ca.Function("plant", args, outs, real.name_in(), real.name_out())
+    monkeypatch.setitem(cm.functions, "plant", mutant)
     result = ids.check_generated_matches_symbolic(M, samples=3, numeric=numeric)
     assert_fails(result)
-    assert "jit.plant_into" in result.detail
+    assert "casadi.plant.n1" in result.detail
 
 
 def test_a_wrong_inertia_in_the_generated_force_function_is_caught_by_the_comparison(
