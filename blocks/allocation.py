@@ -5,7 +5,7 @@
 States  : none
 Inputs  : u_p[4], u_f[k], q[7]
 Outputs : u[4] = (tau_l, tau_r, tau_1, tau_2)
-Params  : model_p (the controllers' model parameters)
+Params  : alloc_model_p (the controllers' model parameters)
 """
 
 from __future__ import annotations
@@ -16,6 +16,10 @@ import numpy as np
 from ..derivation import NumericModel
 from ..derivation.symbolic import casadi_model
 from .ports import Law, ParamLayout, Ports, block, vec
+
+#: the prefix of the block's parameter names (python-control passes every block the
+#: union of all blocks' parameters)
+PREFIX = "alloc_"
 
 
 def allocate(u_p, u_f, B1inv_JwT):
@@ -28,13 +32,13 @@ def allocation(model: NumericModel, name: str = "allocation"):
     cm = casadi_model(model)
     k = len(model.inputs.constraint)
     inp = Ports(("u_p", 4), ("u_f", k), ("q", 7))
-    layout = ParamLayout(("model_p", (model.p.size,)))
+    layout = ParamLayout((PREFIX + "model_p", (model.p.size,)))
 
     def out(t, x, u, P):
-        (B1inv_JwT,) = cm.call("allocation", u[inp["q"]], P["model_p"])
+        (B1inv_JwT,) = cm.call("allocation", u[inp["q"]], P[PREFIX + "model_p"])
         return allocate(u[inp["u_p"]], u[inp["u_f"]], B1inv_JwT)
 
     law = Law.build("allocation", 0, inp.size, layout, out)
     sys = block(law, name=name, inputs=inp.labels, outputs=vec("u", 4),
-                params={"model_p": np.asarray(model.p, dtype=float)}, feedthrough=True)
+                params={PREFIX + "model_p": np.asarray(model.p, dtype=float)}, feedthrough=True)
     return sys

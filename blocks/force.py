@@ -19,7 +19,7 @@ Inputs  : q[7], dw[4], w_d[4], dw_d[4], ddw_d[4], lambda_d[k], and
           exact: lam_free[k], lam_gain[4k], u_p[4];  sensor: lambda_meas[k];
           adaptive: a_hat[n_a] (the controller's model uses the estimate)
 Outputs : u_f[k]
-Params  : force_Kf (k x k), force_K0, force_K1 (4 x 4), model_p (the controllers' model)
+Params  : force_Kf (k x k), force_K0, force_K1 (4 x 4), force_model_p (the controllers' model)
 """
 
 from __future__ import annotations
@@ -30,6 +30,10 @@ import numpy as np
 from ..derivation import NumericModel
 from ..derivation.symbolic import casadi_model
 from .ports import Law, ParamLayout, Ports, block, vec
+
+#: the prefix of the block's parameter names (python-control passes every block the
+#: union of all blocks' parameters)
+PREFIX = "force_"
 
 
 def z_m1(M1, Jw):
@@ -99,11 +103,11 @@ def force_law_function(model: NumericModel, loop: str, adaptive: bool) -> Law:
     unknown = list(model.unknown_index)
     inp = force_ports(k, len(unknown), loop, adaptive)
     layout = ParamLayout(("force_Kf", (k, k)), ("force_K0", (4, 4)), ("force_K1", (4, 4)),
-                         ("model_p", (model.p.size,)))
+                         (PREFIX + "model_p", (model.p.size,)))
 
     def out(t, x, u, P):
         U = inp.split(u)
-        p = P["model_p"]
+        p = P[PREFIX + "model_p"]
         if adaptive:
             p = estimated_parameters(p, unknown, U["a_hat"])
         M1, Jw, B1inv_JwT, w = cm.call("force", U["q"], p)
@@ -129,6 +133,6 @@ def force_controller(model: NumericModel, Kf, K0, K1, *, loop: str = "exact",
                 outputs=vec("u_f", k),
                 params={"force_Kf": np.asarray(Kf, float), "force_K0": np.asarray(K0, float),
                         "force_K1": np.asarray(K1, float),
-                        "model_p": np.asarray(model.p, dtype=float)},
+                        PREFIX + "model_p": np.asarray(model.p, dtype=float)},
                 feedthrough=True)
     return sys

@@ -64,7 +64,7 @@ class Ports:
 class ParamLayout:
     """A block's parameters laid end to end in one vector, by name and shape.
 
-    ``ParamLayout(("pos_Kp", (3, 3)), ("model_p", (13,)))``: matrices row-major.
+    ``ParamLayout(("pos_Kp", (3, 3)), ("pos_model_p", (13,)))``: matrices row-major.
     :meth:`flat` is the numeric vector of a python-control parameter dict,
     :meth:`symbols` the named (reshaped) pieces of a symbolic vector.
     """

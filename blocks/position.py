@@ -11,7 +11,7 @@ the constrained coordinates (section 3) and solves (25) on the others.
 States  : none
 Inputs  : q[7], dw[4], zeta_d[3], dzeta_d[3], ddzeta_d[3] (and a_hat[n_a] if adaptive)
 Outputs : u_p[4], e[3], s[3] (and Ys[n_a] = Y^T s, the adaptation's drive, if adaptive)
-Params  : pos_Kp, pos_Kd, pos_Lambda (3x3), model_p (the controllers' model parameters)
+Params  : pos_Kp, pos_Kd, pos_Lambda (3x3), pos_model_p (the controllers' model parameters)
 """
 
 from __future__ import annotations
@@ -22,6 +22,10 @@ import numpy as np
 from ..derivation import NumericModel
 from ..derivation.symbolic import casadi_model
 from .ports import Law, ParamLayout, Ports, block
+
+#: the prefix of the block's parameter names (python-control passes every block the
+#: union of all blocks' parameters)
+PREFIX = "pos_"
 
 
 def sliding_variables(e, de, dzeta_d, ddzeta_d, Lambda):
@@ -78,11 +82,11 @@ def position_law_function(model: NumericModel, adaptive: bool) -> Law:
     channels = [c for c in range(4) if c not in model.constrained_w]
     inp, _ = position_ports(na, adaptive)
     layout = ParamLayout(("pos_Kp", (3, 3)), ("pos_Kd", (3, 3)), ("pos_Lambda", (3, 3)),
-                         ("model_p", (model.p.size,)))
+                         (PREFIX + "model_p", (model.p.size,)))
 
     def out(t, x, u, P):
         U = inp.split(u)
-        p = P["model_p"]
+        p = P[PREFIX + "model_p"]
         q, dw = U["q"], U["dw"]
         (w,) = cm.call("zeta", q, p)
         e = ca.vertcat(*[w[i] for i in free]) - U["zeta_d"]
@@ -118,6 +122,6 @@ def position_controller(model: NumericModel, Kp, Kd, Lambda, *, adaptive: bool =
                 outputs=out.labels,
                 params={"pos_Kp": np.asarray(Kp, float), "pos_Kd": np.asarray(Kd, float),
                         "pos_Lambda": np.asarray(Lambda, float),
-                        "model_p": np.asarray(model.p, dtype=float)},
+                        PREFIX + "model_p": np.asarray(model.p, dtype=float)},
                 feedthrough=True)
     return sys

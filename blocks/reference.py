@@ -14,7 +14,7 @@ Inputs  : none
 Outputs : zeta_d[3], dzeta_d[3], ddzeta_d[3], w_d[4], dw_d[4], ddw_d[4], lambda_d[k],
           residual[k] (phi at the solved q_2r,d)
 Params  : ref_offset, ref_amplitude, ref_frequency, ref_phase (3 each), ref_lambda_d (k),
-          model_p (the controllers' model parameters)
+          ref_model_p (the controllers' model parameters)
 """
 
 from __future__ import annotations
@@ -32,6 +32,10 @@ NEWTON_STEPS = 10
 RESIDUAL_TOL = 1e-9
 #: the failure a run reports where the residual exceeds RESIDUAL_TOL
 OUT_OF_REACH = "reference: the desired zeta_d leaves the constraint's reach"
+
+#: the prefix of the block's parameter names (python-control passes every block the
+#: union of all blocks' parameters)
+PREFIX = "ref_"
 
 
 def reference_outputs(k: int) -> Ports:
@@ -58,10 +62,10 @@ def reference_law(model: NumericModel) -> Law:
     q_start = model.initial_state()  # q_2r on the constraint: the branch Newton starts on
     layout = ParamLayout(("ref_offset", (3,)), ("ref_amplitude", (3,)),
                          ("ref_frequency", (3,)), ("ref_phase", (3,)), ("ref_lambda_d", (k,)),
-                         ("model_p", (model.p.size,)))
+                         (PREFIX + "model_p", (model.p.size,)))
 
     def out(t, x, u, P):
-        p = P["model_p"]
+        p = P[PREFIX + "model_p"]
         z, dz, ddz = desired_zeta(t, P["ref_offset"], P["ref_amplitude"],
                                   P["ref_frequency"], P["ref_phase"])
         q = [ca.SX(v) for v in q_start]
@@ -101,7 +105,7 @@ def reference(model: NumericModel, scenario_reference, lambda_d, name: str = "re
             "ref_frequency": np.asarray(ref.frequency, float),
             "ref_phase": np.asarray(ref.phase, float),
             "ref_lambda_d": np.atleast_1d(np.asarray(lambda_d, float)),
-            "model_p": np.asarray(model.p, dtype=float),
+            PREFIX + "model_p": np.asarray(model.p, dtype=float),
         },
         feedthrough=False,
     )

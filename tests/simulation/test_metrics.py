@@ -1,7 +1,7 @@
 """The run's summary (posforce.simulation.metrics): peaks over the whole transient.
 
 The peak torque and the force controller's output are taken like the other peaks, over
-the output grid and every accepted solver step with its midpoint: on the paper's
+the output grid and the extrema located between output points (runner): on the paper's
 adaptive scenario the summary's peak torque agrees to 1 % with the same run sampled at
 a 50 us output step, where the 10 ms grid alone sees less than half of it.
 """
@@ -28,14 +28,12 @@ HORIZON = 0.3
 @pytest.fixture(scope="module")
 def paper_runs():
     """The adaptive paper scenario at the default tolerances, on its 10 ms grid,
-    recorded at a 50 us output step and sampled at 2 us (the same solver steps: the
-    grid is interpolated in them)."""
+    recorded at a 50 us output step and sampled at 2 us."""
     s = replace(paper_scenario(), horizon=HORIZON)
     coarse = simulate(s, "adaptive", progress=False)
     fine = simulate(replace(s, output_dt=5e-5), "adaptive", progress=False)
     finest = simulate(replace(s, output_dt=2e-6), "adaptive", progress=False)
     assert coarse.status == fine.status == finest.status == "completed"
-    assert np.array_equal(coarse.dense_t, finest.dense_t)  # the same steps
     return s, coarse, fine, finest
 
 

@@ -11,12 +11,13 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import control as ct
 import numpy as np
 import pytest
 
 import posforce.simulation.diagram
 from posforce.blocks.allocation import allocation
-from posforce.blocks.ports import block, vec
+from posforce.blocks.ports import vec
 from posforce.simulation.runner import simulate
 from posforce.simulation.scenario import Reference, paper_scenario
 from posforce.verification import theorems as T
@@ -417,8 +418,10 @@ def _leaky_allocation(model, name="allocation"):
         B1inv_JwT = fn(u[4 + k:11 + k], p)[0]
         return u[:4] - B1inv_JwT @ u[4:4 + k] + leak * u[4]
 
-    return block(None, outfcn, name=name, inputs=vec("u_p", 4) + vec("u_f", k) + vec("q", 7),
-                 outputs=vec("u", 4), feedthrough=True)
+    sys = ct.nlsys(None, outfcn, name=name, inputs=vec("u_p", 4) + vec("u_f", k) + vec("q", 7),
+                   outputs=vec("u", 4))
+    sys.feedthrough = True
+    return sys
 
 
 def test_loop_check_catches_force_control_leaking_into_position(monkeypatch):
@@ -586,15 +589,16 @@ def test_lambda_0_is_the_true_plants_contact_force():
 
 def test_the_reference_of_the_force_check_matches_the_reference_block():
     # the check's own w_d (closed form + the model's solver) is the reference block's
-    from posforce.blocks.reference import ReferenceCore
+    from posforce.blocks.reference import reference, reference_outputs
     from posforce.simulation.diagram import model_for
 
     model = model_for(PAPER)
-    core = ReferenceCore(model)
     R = PAPER.reference
+    sys = reference(model, R, np.array([10.0]))
+    ports = reference_outputs(1)
     q = model.initial_state()
     for t in (0.0, 0.7, 3.1):
-        out = core.evaluate(t, R.offset, R.amplitude, R.frequency, R.phase, np.array([10.0]))
+        out = sys.output(t, [], [])
         wd, dwd, ddwd, q = T.desired_w(model, R, t, q)
         for name, mine in (("w_d", wd), ("dw_d", dwd), ("ddw_d", ddwd)):
-            assert np.allclose(out[core.ports[name]], mine, rtol=1e-10, atol=1e-12), name
+            assert np.allclose(out[ports[name]], mine, rtol=1e-10, atol=1e-12), name
