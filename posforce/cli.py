@@ -169,6 +169,12 @@ def _simulate(args, sink, claims: list) -> int:
     label = args.scenario or "paper.toml"
     out = Path(args.out) if args.out else Path("logs")
     _check_out(out)  # before the model is derived or loaded
+    keys = [k.strip() for k in (args.sensitivity or "").split(",") if k.strip()]
+    if keys:
+        from .simulation.sensitivity import key_value
+
+        for key in keys:
+            key_value(scenario, key)  # UsageError naming the key (exit 2)
     _preflight(scenario, cases, label)
     created = not out.exists()
     _make_out(out)
@@ -254,7 +260,33 @@ def _simulate(args, sink, claims: list) -> int:
                               for c, s in summaries.items()}))
         if code == 0 and not args.no_figures:
             print("figures: " + ", ".join(next(iter(summaries.values()))["figures"]))
+    if code == 0 and keys:
+        _sensitivities(scenario, cases, keys, out, tag)
     return code
+
+
+def _sensitivities(scenario, cases, keys: list[str], out: Path, tag: str) -> None:
+    """--sensitivity: the table on stdout and DIR/sensitivity-CASE.csv (t, then every
+    monitored signal's derivative by every key)."""
+    from .progress import phase
+    from .simulation.sensitivity import sensitivities, table
+
+    for case in cases:
+        with phase(f"{case}: sensitivities of the monitored signals (CVODES forward)"):
+            res = sensitivities(scenario, case, keys)
+        print(f"{case}: " + table(res))
+        header, cols = ["t"], [res.t]
+        for name, d in res.d.items():
+            for i in range(d.shape[1]):
+                for j, key in enumerate(keys):
+                    header.append(f"d {name}[{i}] / d {key}")
+                    cols.append(d[:, i, j])
+        path = out / f"sensitivity-{case}{tag}.csv"
+        import numpy as np
+
+        np.savetxt(path, np.column_stack(cols), delimiter=",", header=",".join(header),
+                   comments="")
+        print(f"sensitivities: {path}")
 
 
 def _simulate_interrupted(sink, recorders: list, out: Path, created: bool) -> int:
@@ -440,6 +472,10 @@ def build_parser():
     p.add_argument("--loop", choices=("exact", "sensor"), help="override the force loop option")
     p.add_argument("--engine", choices=("compiled", "python"),
                    help="override [simulation] engine (default compiled)")
+    p.add_argument("--sensitivity", metavar="KEYS",
+                   help="comma-separated numeric scenario keys (e.g. gains.Kf,gains.Gamma): "
+                        "print d(final monitored signals)/d(key) by CVODES forward "
+                        "sensitivities and write them to DIR/sensitivity-CASE.csv")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("theorems", help="check the paper's theorems along trajectories")

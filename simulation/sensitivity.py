@@ -154,9 +154,7 @@ def sensitivities(scenario: Scenario, case: str, keys: list[str],
         tm, xm = _theta_x0(with_key(scenario, key, v - h), case, engine)
         J_theta[:, j] = (tp - tm) / (2 * h)
         J_x0[:, j] = (xp - xm) / (2 * h)
-        if not (np.any(J_theta[:, j]) or np.any(J_x0[:, j])):
-            raise UsageError(f"--sensitivity {key!r}: not a parameter of the {case} loop "
-                             "(the diagram does not depend on it)")
+        # a key the case does not depend on (Gamma without adaptation) has zero derivatives
     if times is None:
         times = np.arange(0.0, scenario.horizon + 0.5 * scenario.output_dt, scenario.output_dt)
         times[-1] = min(times[-1], scenario.horizon)
