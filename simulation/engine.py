@@ -64,6 +64,8 @@ OPTIMIZE = {"rhs": ("-O2",), "outputs": ("-O2",), "monitored": ("-O2",), "jac_rh
 
 #: libraries loaded in this process, by their index file: (library, its Functions)
 _LOADED: dict[str, tuple[Path, dict]] = {}
+#: the CVODES integrators built on a library in this process, by library
+_INTEGRATORS: dict[str, dict] = {}
 
 
 class NoLaw(Exception):
@@ -249,10 +251,14 @@ class Engine:
         generated as C and compiled into ``engine_<hash of the C text>.so``."""
         from ..progress import phase
 
+        # the index key: the right-hand side and the outputs as serialized (the Jacobian
+        # and the monitored signals are derived from them by this module's code, whose
+        # text is in the key too), the compiler and its flags, CasADi's version
         key = hashlib.sha256()
-        for name in FUNCTIONS:
+        for name in ("rhs", "outputs"):
             key.update(self.sx[name].serialize().encode())
-        key.update(repr((OPTIMIZE, CFLAGS, cc)).encode())
+        key.update(Path(__file__).read_bytes())
+        key.update(repr((OPTIMIZE, CFLAGS, cc, ca.__version__)).encode())
         directory = codegen.cache_dir()
         index = directory / f"index_{key.hexdigest()[:20]}.key"
         loaded = _LOADED.get(str(index))
@@ -383,10 +389,13 @@ class Engine:
         """CVODES over [t0, t0 + H] with outputs at the normalized times ``tau`` (in (0, 1]);
         ``p = (theta, t0, H)``.  ``method``: "bdf" or "adams"."""
         key = (tau, method, rtol, atol, max_steps)
+        if self.library is not None:  # shared by the engines of one library
+            self._integrators = _INTEGRATORS.setdefault(str(self.library), {})
         if key in self._integrators:
             return self._integrators[key]
         opts = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_steps),
-                "linear_multistep_method": method, "show_eval_warnings": False}
+                "linear_multistep_method": method, "show_eval_warnings": False,
+                "disable_internal_warnings": True}
         if self.backend == "C":
             T, X = ca.MX.sym("tau"), ca.MX.sym("x", self.nx)
             P = ca.MX.sym("p", self.layout.size + 2)

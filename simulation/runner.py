@@ -73,6 +73,8 @@ FLUSH_WALL_S = 0.25
 CHUNK_WALL_S = (0.02, 0.08)
 #: the finest sub-sampling of an output interval for the peaks (points per interval)
 MAX_SUBSAMPLES = 4096
+#: sub-samples per CVODES step on which the monitored signals' extrema are looked for
+SUBSAMPLES_PER_STEP = 0.5
 #: ``method = "auto"`` on the compiled engine: the CVODES method and its tolerances
 #: relative to the scenario's (rtol, atol): CVODES' error control is not RK45's, and at
 #: the scenario's own tolerances it ends farther from the reference; these were chosen
@@ -433,9 +435,11 @@ class _CvodesStepper:
         tau = tuple(float(v) for v in np.round((fine_t - t0) / H, 15))
         X = self._integrate(t0, H, tau, self.x)
         n_int = ge - gi
-        # about two sub-samples per solver step (the peaks' resolution); a chunk whose
-        # steps outnumber its sub-samples is integrated again on a finer sub-grid
-        need = int(min(MAX_SUBSAMPLES, np.ceil(2.0 * (self.nsteps - steps0) / n_int)))
+        # SUBSAMPLES_PER_STEP sub-samples per solver step (where extrema are looked for;
+        # each is then located by root finding); a chunk whose steps outnumber its
+        # sub-samples by more is integrated again on a finer sub-grid
+        need = int(min(MAX_SUBSAMPLES,
+                       np.ceil(SUBSAMPLES_PER_STEP * (self.nsteps - steps0) / n_int)))
         if need > 2 * k and k < MAX_SUBSAMPLES:
             self.sub = k = max(need, 1)
             fine_t = np.concatenate([np.linspace(a, b, k + 1)[1:]

@@ -192,7 +192,7 @@ def test_simulate_json_summary(simulated):
         assert isinstance(s["rhs_evaluations"], int) and s["rhs_evaluations"] > 0
         assert isinstance(s["integration_wall_s"], float) and s["integration_wall_s"] > 0
         assert s["integration_wall_s"] <= s["total_wall_s"]
-        assert s["solver"] == "LSODA" and s["force_loop"] == "exact"
+        assert s["solver"] == "LSODA (C)" and s["force_loop"] == "exact"
         assert s["recording"] == str(Path("out") / f"{case}.rrd")
         assert all(np.isfinite(s[k]) for k in SUMMARY_KEYS if isinstance(s[k], float))
         # the constraint holds along the run (Baumgarte-stabilized, started on it)

@@ -75,12 +75,14 @@ def test_each_actuators_peak_and_its_time_agree_with_a_2_us_sampling(paper_runs)
 
 
 def test_the_peaks_are_samples_the_run_computed(paper_runs):
-    """No peak exceeds what the same run gives with more samples (the peak is the
-    largest sample, not an extrapolation), and more samples add to it less than 1 %."""
+    """No peak exceeds what the run gives with more output samples beyond the runs' own
+    difference (another output grid is another chunking of CVODES: 1e-6 at the default
+    tolerances; the peak is a sample the run computed, not an extrapolation), and more
+    samples add to it less than 1 %."""
     _, coarse, fine, finest = paper_runs
     for key in ("peak_abs_torque", "peak_abs_u_f"):
         for other in (fine, finest):
-            assert coarse.summary[key] <= other.summary[key] * (1 + 1e-12), key
+            assert coarse.summary[key] <= other.summary[key] * (1 + 1e-6), key
             assert other.summary[key] <= coarse.summary[key] * 1.01, key
     each = np.asarray(coarse.summary["peak_abs_torque_each"])
     u = np.concatenate((coarse.signals["u"], coarse.dense["u"]))
