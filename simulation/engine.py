@@ -64,8 +64,9 @@ OPTIMIZE = {"rhs": ("-O2",), "outputs": ("-O2",), "monitored": ("-O2",), "jac_rh
 
 #: libraries loaded in this process, by their index file: (library, its Functions)
 _LOADED: dict[str, tuple[Path, dict]] = {}
-#: the CVODES integrators built on a library in this process, by library
+#: the CVODES integrators and mapped Functions built on a library in this process, by library
 _INTEGRATORS: dict[str, dict] = {}
+_MAPS: dict[str, dict] = {}
 
 
 class NoLaw(Exception):
@@ -355,6 +356,8 @@ class Engine:
 
     def _mapped(self, name: str, n: int) -> ca.Function:
         key = (name, n)
+        if self.library is not None:  # shared by the engines of one library
+            self._map = _MAPS.setdefault(str(self.library), {})
         if key not in self._map:
             self._map[key] = self.fn[name].map(n)
         return self._map[key]

@@ -69,8 +69,9 @@ MAX_EVALS = 2_000_000
 MAX_STEPS_PER_CHUNK = 200_000
 #: the recorder gets what was integrated at least this often (wall time, seconds)
 FLUSH_WALL_S = 0.25
-#: a chunk's wall time the chunking aims at (chunks grow while faster, shrink while slower)
-CHUNK_WALL_S = (0.02, 0.08)
+#: the CVODES steps a chunk aims at (chunks grow below, shrink above): a few hundredths of
+#: a second of wall time, so a Ctrl-C is seen well within FLUSH_WALL_S
+CHUNK_STEPS = (500, 4000)
 #: the finest sub-sampling of an output interval for the peaks (points per interval)
 MAX_SUBSAMPLES = 4096
 #: sub-samples per CVODES step on which the monitored signals' extrema are looked for
@@ -317,6 +318,25 @@ REFINE_STEPS = 8
 REFINE_TOL = 1e-9
 
 
+def _sub_grid(ts: np.ndarray, k: int) -> tuple[np.ndarray, tuple]:
+    """``k`` sub-samples of every interval of the output times ``ts``: the times and their
+    normalized instants in (0, 1] (exactly j / n on a uniform grid, so that every chunk of
+    the same size uses the same integrator)."""
+    n = (ts.size - 1) * k
+    steps = np.diff(ts)
+    if np.allclose(steps, steps[0], rtol=1e-9, atol=0):
+        tau = np.arange(1, n + 1) / n
+        return ts[0] + tau * (ts[-1] - ts[0]), tuple(tau.tolist())
+    fine = np.concatenate([np.linspace(a, b, k + 1)[1:] for a, b in zip(ts[:-1], ts[1:],
+                                                                         strict=True)])
+    return fine, tuple(np.round((fine - ts[0]) / (ts[-1] - ts[0]), 15).tolist())
+
+
+def _pow2(n: int) -> int:
+    """The power of two at or above n (few distinct sub-grids: few integrators built)."""
+    return 1 << max(0, int(np.ceil(np.log2(max(n, 1)))))
+
+
 class _CvodesStepper:
     """CVODES through the engine, chunk by chunk over the output grid (see the module
     docstring); ``advance(t_stop)`` integrates one chunk ending at or before ``t_stop``
@@ -369,19 +389,23 @@ class _CvodesStepper:
         interval's start in ``ts``) that would raise a running peak, the largest per
         signal and direction: (t*, start index, column)."""
         tr = self.peaks
-        best: dict[tuple[int, int], tuple[float, float, int]] = {}
-        for start in pairs:
-            _, cols, tstar, value = _Hermite.extrema(ts[start:start + 2], m[start:start + 2],
-                                                     md[start:start + 2])
-            for col, t_, v in zip(cols, tstar, value, strict=True):
-                col = int(col)
-                options = [(1, abs(v) if not tr.signed[col] else v, tr.hi[col])]
-                if tr.signed[col]:
-                    options.append((-1, -v, -tr.lo[col]))
-                for sign, score, record in options:
-                    if score > record and score > best.get((col, sign), (-np.inf,))[0]:
-                        best[(col, sign)] = (score, float(t_), int(start))
-        return sorted({(t_, start, col) for (col, _), (_, t_, start) in best.items()})
+        ivals, cols, tstar, value = _Hermite.extrema(ts, m, md)
+        keep = np.isin(ivals, np.asarray(pairs))
+        ivals, cols, tstar, value = ivals[keep], cols[keep], tstar[keep], value[keep]
+        found = []
+        for sign in (1, -1):
+            if sign > 0:
+                score = np.where(tr.signed[cols], value, np.abs(value))
+                record = tr.hi[cols]
+            else:
+                score = np.where(tr.signed[cols], -value, -np.inf)
+                record = -tr.lo[cols]
+            up = score > record
+            for col in np.unique(cols[up]):
+                sel = np.flatnonzero(up & (cols == col))
+                k = sel[np.argmax(score[sel])]
+                found.append((float(tstar[k]), int(ivals[k]), int(col)))
+        return sorted(set(found))
 
     def _refine(self, t_a: float, x_a: np.ndarray, t_b: float, x_b: np.ndarray,
                 tstar: float, col: int) -> tuple[float, np.ndarray]:
@@ -427,12 +451,9 @@ class _CvodesStepper:
         ge = max(gi + 1, min(ge, gi + self.intervals, grid.size - 1))
         ts = grid[gi:ge + 1]
         t0, H = float(ts[0]), float(ts[-1] - ts[0])
-        wall0 = time.perf_counter()
         steps0 = self.nsteps
         k = self.sub
-        fine_t = np.concatenate([np.linspace(a, b, k + 1)[1:] for a, b in zip(ts[:-1], ts[1:],
-                                                                             strict=True)])
-        tau = tuple(float(v) for v in np.round((fine_t - t0) / H, 15))
+        fine_t, tau = _sub_grid(ts, k)
         X = self._integrate(t0, H, tau, self.x)
         n_int = ge - gi
         # SUBSAMPLES_PER_STEP sub-samples per solver step (where extrema are looked for;
@@ -441,13 +462,11 @@ class _CvodesStepper:
         need = int(min(MAX_SUBSAMPLES,
                        np.ceil(SUBSAMPLES_PER_STEP * (self.nsteps - steps0) / n_int)))
         if need > 2 * k and k < MAX_SUBSAMPLES:
-            self.sub = k = max(need, 1)
-            fine_t = np.concatenate([np.linspace(a, b, k + 1)[1:]
-                                     for a, b in zip(ts[:-1], ts[1:], strict=True)])
-            tau = tuple(float(v) for v in np.round((fine_t - t0) / H, 15))
+            self.sub = k = _pow2(max(need, 1))
+            fine_t, tau = _sub_grid(ts, k)
             X = self._integrate(t0, H, tau, self.x)
         else:
-            self.sub = max(1, min(MAX_SUBSAMPLES, need if need > 0 else 1, 2 * k))
+            self.sub = _pow2(max(1, min(MAX_SUBSAMPLES, need if need > 0 else 1, 2 * k)))
         bad = ~np.isfinite(X).all(axis=1) | (np.abs(X) > MAX_STATE).any(axis=1)
         if np.any(bad):
             first = int(np.argmax(bad))
@@ -491,10 +510,12 @@ class _CvodesStepper:
         self.gi = ge
         self.t = float(grid[ge])
         self.done = ge >= grid.size - 1
-        wall = time.perf_counter() - wall0
-        if wall < CHUNK_WALL_S[0]:
+        # the next chunk's size from this one's CVODES steps (not from wall time: a run is
+        # the same whatever the machine's load, so a point of a sweep rerun is the same)
+        steps = self.nsteps - steps0
+        if steps < CHUNK_STEPS[0]:
             self.intervals = min(self.intervals * 2, 4096)
-        elif wall > CHUNK_WALL_S[1]:
+        elif steps > CHUNK_STEPS[1]:
             self.intervals = max(self.intervals // 2, 1)
         return (ts[1:].copy(), xs.copy()), (dt, dx)
 
@@ -682,6 +703,10 @@ def simulate(
             while not stepper.done:
                 t0 = time.perf_counter()
                 t_stop = bounds[seg] if seg < len(bounds) else horizon
+                if isinstance(stepper, _CvodesStepper):
+                    # a chunk may cross segment ends (each is flushed after it): CVODES
+                    # restarts at every chunk, and its chunks are sized by wall time
+                    t_stop = horizon
                 (pts, xs), (kt, kx) = stepper.advance(t_stop)
                 if pts.size:
                     pending_t.append(pts)
