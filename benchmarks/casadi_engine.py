@@ -71,7 +71,7 @@ def main() -> int:
           f"{s.output_dt:g} s; cache {cache}")
     t0 = time.perf_counter()
     build_diagram(s, "nonadaptive")
-    print(f"model derivation and diagram (cold cache): {time.perf_counter() - t0:.2f} s")
+    print(f"model and diagram: {time.perf_counter() - t0:.2f} s")
     for case in ("nonadaptive", "adaptive"):
         d = build_diagram(s, case)
         t0 = time.perf_counter()
@@ -108,9 +108,10 @@ def main() -> int:
         ("auto (default), C", {}),
         ("auto, virtual machine", {"vm": True}),
         ("CVODES at the scenario's rtol", {"method": None}),
+        ("CVODES at 1e-3 of the tolerances", {"method": None, "rtol": 1e-9, "atol": 1e-11}),
         ("scipy LSODA on the C Function", {"method": "LSODA"}),
         ("numba's old default (scipy's, same steps)", {"method": "OLD"}),
-        ("python engine, LSODA", {"engine": "python"}),
+        ("python engine, LSODA (once)", {"engine": "python"}),
     ]
     for case in ("nonadaptive", "adaptive"):
         ref = run(case, rtol=1e-12, atol=1e-14, method="cvodes-adams")
@@ -131,12 +132,12 @@ def main() -> int:
                 best[label] = min(best.get(label, np.inf), w)
                 runs[label] = r
         print(f"\n{case} ({method} in auto; reference: cvodes-adams at rtol 1e-12)")
-        print(f"  {'path':<34}{'integration s':>14}{'RHS evals':>11}{'final dev.':>12}"
+        print(f"  {'path':<42}{'integration s':>14}{'RHS evals':>11}{'final dev.':>12}"
               f"{'peak dev.':>11}")
         for label, _ in paths:
             r = runs[label]
             fin, pk = deviation(r, ref)
-            print(f"  {label:<34}{best[label]:>14.4f}{r.summary['rhs_evaluations']:>11}"
+            print(f"  {label:<42}{best[label]:>14.4f}{r.summary['rhs_evaluations']:>11}"
                   f"{fin:>12.2e}{pk:>11.2e}")
     return 0
 
