@@ -66,12 +66,15 @@ def main() -> int:
     from posforce.simulation.runner import simulate
     from posforce.simulation.scenario import paper_scenario
 
-    s = paper_scenario()
+    t0 = time.perf_counter()
+    s = paper_scenario()  # its checks derive the model (cold cache)
+    t_model = time.perf_counter() - t0
     print(f"20 s paper scenario, rtol {s.rtol:g}, atol {s.atol:g}, output every "
           f"{s.output_dt:g} s; cache {cache}")
     t0 = time.perf_counter()
     build_diagram(s, "nonadaptive")
-    print(f"model and diagram: {time.perf_counter() - t0:.2f} s")
+    print(f"model derivation with the scenario's checks (cold cache): {t_model:.2f} s; "
+          f"a diagram: {time.perf_counter() - t0:.2f} s")
     for case in ("nonadaptive", "adaptive"):
         d = build_diagram(s, case)
         t0 = time.perf_counter()
