@@ -315,10 +315,11 @@ def inspect_main(path: str | Path, as_json: bool = False) -> int:
         recorded = static.get("extra") or {}
         extra = {k: v for k, v in recorded.items() if k not in computed}
         summary = summarize(t, signals, extra)
-        # the run took its peaks over every solver step (its dense output), which the
-        # recorded grid does not hold: the recorded peaks are kept
+        # the run took its peaks and its negative-contact intervals over every solver
+        # step (its dense output), which the recorded grid does not hold: the recorded
+        # ones are kept
         summary.update({k: v for k, v in recorded.items()
-                        if k.startswith(("peak_", "min_", "max_"))})
+                        if k.startswith(("peak_", "min_", "max_", "negative_"))})
     if as_json:
         doc = {
             "path": str(path),

@@ -61,6 +61,87 @@ def peak_abs(t: np.ndarray, values: np.ndarray, dense_t: np.ndarray | None = Non
     return a[k, columns], t[k]
 
 
+#: how many of the negative-contact intervals the summary lists (their count is always whole)
+NEGATIVE_INTERVALS_LISTED = 20
+
+
+def negative_intervals(t: np.ndarray, values: np.ndarray, dense_t: np.ndarray | None = None,
+                       dense_values: np.ndarray | None = None,
+                       listed: int = NEGATIVE_INTERVALS_LISTED) -> dict:
+    """The intervals in which a scalar signal is negative, and its most negative value.
+
+    Parameters
+    ----------
+    t, values
+        The output grid (N,) and the signal there, (N,) or (N, 1).
+    dense_t, dense_values
+        Given, the same signal at more times (M,) (``RunResult.dense``: every accepted
+        solver step and the solver's dense output at its midpoint).
+    listed
+        How many intervals are listed (the first ones); the count covers all.
+
+    Returns
+    -------
+    dict
+        ``count`` (int), ``total`` (the summed length [s]), ``intervals`` (the first
+        ``listed`` as ``[start, end]``), ``min`` and ``min_t`` (the smallest sample and
+        the first time it is reached; 0 and 0 without samples).
+
+    Notes
+    -----
+    The grid and the dense samples are merged in time order. An interval is a run of
+    consecutive negative samples; it starts and ends at the zero crossings, located by
+    linear interpolation between the negative sample and its non-negative neighbour
+    (at the negative sample itself if that neighbour is not finite), or at the first
+    or last sample when the signal is negative there. The crossings are as accurate as
+    the samples are dense (for a run: within one half of a solver step), and a sign
+    change that no sample catches is not seen. Zero is not negative; a non-finite
+    sample is not negative. ``min`` is a sample, not an extrapolation.
+    """
+    t = np.asarray(t, dtype=float).ravel()
+    v = np.asarray(values, dtype=float).reshape(t.size, -1)[:, 0]
+    if dense_values is not None:
+        if dense_t is None:
+            raise ValueError("negative_intervals: dense_values without their times dense_t")
+        dt = np.asarray(dense_t, dtype=float).ravel()
+        dv = np.asarray(dense_values, dtype=float).reshape(dt.size, -1)[:, 0]
+        t, v = np.concatenate((t, dt)), np.concatenate((v, dv))
+    order = np.argsort(t, kind="stable")
+    t, v = t[order], v[order]
+    out: dict = {"count": 0, "total": 0.0, "intervals": [], "min": 0.0, "min_t": 0.0}
+    finite = np.isfinite(v)
+    if finite.any():
+        k = int(np.argmin(np.where(finite, v, np.inf)))
+        out["min"], out["min_t"] = float(v[k]), float(t[k])
+    neg = finite & (v < 0)
+    if not neg.any():
+        return out
+    edge = np.diff(neg.astype(np.int8))
+    first = np.flatnonzero(edge == 1) + 1  # the first negative sample of a run
+    last = np.flatnonzero(edge == -1)  # the last negative sample of a run
+    if neg[0]:
+        first = np.concatenate(([0], first))
+    if neg[-1]:
+        last = np.concatenate((last, [v.size - 1]))
+
+    def crossing(i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        # between the negative sample i and its non-negative neighbour j (one step away)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            f = v[i] / (v[i] - v[j])
+        f = np.where(np.isfinite(f), f, 0.0)
+        return t[i] + f * (t[j] - t[i])
+
+    start, end = t[first].copy(), t[last].copy()
+    inner = first > 0
+    start[inner] = crossing(first[inner], first[inner] - 1)
+    inner = last < v.size - 1
+    end[inner] = crossing(last[inner], last[inner] + 1)
+    out["count"] = int(start.size)
+    out["total"] = float(np.sum(end - start))
+    out["intervals"] = np.column_stack((start, end))[:listed].tolist()
+    return out
+
+
 def summarize(t: np.ndarray, signals: dict[str, np.ndarray], extra: dict | None = None,
               dense: dict[str, np.ndarray] | None = None,
               dense_t: np.ndarray | None = None) -> dict:
@@ -74,7 +155,13 @@ def summarize(t: np.ndarray, signals: dict[str, np.ndarray], extra: dict | None 
     torque's peak is reported over all four actuators (``peak_abs_torque``, at
     ``peak_abs_torque_t``) and per actuator (``peak_abs_torque_each``, at
     ``peak_abs_torque_each_t``, in the order of :data:`ACTUATORS`), the force
-    controller's output likewise (``peak_abs_u_f``, ``peak_abs_u_f_t``).  The final
+    controller's output likewise (``peak_abs_u_f``, ``peak_abs_u_f_t``).  Where the
+    contact force ``lambda_h`` was negative (the floor had to pull the tip), over the
+    same samples (:func:`negative_intervals`): ``negative_lambda_h_count`` intervals,
+    ``negative_lambda_h_time`` seconds in all, the first
+    :data:`NEGATIVE_INTERVALS_LISTED` of them as ``[start, end]``
+    (``negative_lambda_h_intervals``), and the most negative value, or the smallest if
+    none is negative (``min_lambda_h``, at ``min_lambda_h_t``).  The final
     ``e_lambda`` is signed.  ``extra`` (wall time, right-hand-side evaluations, ...)
     is appended as given.
     """
@@ -119,6 +206,14 @@ def summarize(t: np.ndarray, signals: dict[str, np.ndarray], extra: dict | None 
         k = int(np.argmax(values))
         out["peak_abs_u_f"] = float(values[k])
         out["peak_abs_u_f_t"] = float(times[k])
+    if "lambda_h" in signals:
+        neg = negative_intervals(t, signals["lambda_h"], dense_t if "lambda_h" in dense else None,
+                                 dense.get("lambda_h"))
+        out["negative_lambda_h_count"] = neg["count"]
+        out["negative_lambda_h_time"] = neg["total"]
+        out["negative_lambda_h_intervals"] = neg["intervals"]
+        out["min_lambda_h"] = neg["min"]
+        out["min_lambda_h_t"] = neg["min_t"]
     if "a_hat" in signals and np.asarray(signals["a_hat"]).size:
         ah = np.asarray(signals["a_hat"], dtype=float)
         out["final_a_hat"] = [float(v) for v in ah[-1]]
