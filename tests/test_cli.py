@@ -561,12 +561,18 @@ def test_verify_json_lists_the_paper_check(tmp_path):
     assert "Traceback" not in proc.stderr
     rows = json.loads(proc.stdout)
     assert isinstance(rows, list) and rows
-    keys = {"equation", "entry", "printed", "derived", "verdict", "correction"}
+    keys = {"equation", "entry", "printed", "derived", "verdict", "correction", "kind",
+            "model_independent", "by_construction"}
     for row in rows:
         assert isinstance(row, dict) and set(row) == keys, row
         assert row["verdict"] in ("agrees", "differs"), row
+        assert row["kind"] in ("printed entry", "printed statement", "derived check"), row
+        assert row["model_independent"] in (True, False), row
     q11 = [row for row in rows if row["entry"] == "Q11"]
     assert len(q11) == 1
     assert q11[0]["verdict"] == "differs"
     assert q11[0]["printed"] == "m1 + m2" and q11[0]["derived"] == "m1 + m2 + mc"
     assert q11[0]["correction"]
+    assert q11[0]["kind"] == "printed entry" and q11[0]["model_independent"] is False
+    independent = {(r["equation"], r["entry"]) for r in rows if r["model_independent"]}
+    assert ("23", "Z") in independent and ("40", "Q11") not in independent

@@ -34,6 +34,7 @@ prints the table of :func:`format_results` and exits with 1 if any identity fail
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -84,6 +85,8 @@ class CheckResult:
     residual : largest absolute residual over the samples (0.0 when proven).
     samples : number of sampled points (0 when proven).
     detail : how it was established, or where it fails.
+    by_construction : why the derivation makes the identity hold, if it does (it then
+        checks the derivation's code, not the model's physics).
     """
 
     name: str
@@ -93,6 +96,7 @@ class CheckResult:
     residual: float
     samples: int
     detail: str
+    by_construction: str | None = None
 
 
 def all_hold(results: Iterable[CheckResult]) -> bool:
@@ -101,11 +105,13 @@ def all_hold(results: Iterable[CheckResult]) -> bool:
 
 
 def format_results(results: Sequence[CheckResult]) -> str:
-    """A plain-text table: identity, equation, method, residual, verdict."""
-    header = ("identity", "equation", "method", "residual", "verdict")
+    """A plain-text table: identity, equation, method, residual, verdict, and a note for the
+    identities that hold by construction of the derivation (each explained below)."""
+    header = ("identity", "equation", "method", "residual", "verdict", "note")
     rows = [
         (r.name, r.equation, r.method if r.method == "symbolic" else f"numeric ({r.samples})",
-         f"{r.residual:.2e}", "holds" if r.holds else "FAILS")
+         f"{r.residual:.2e}", "holds" if r.holds else "FAILS",
+         "by construction" if r.by_construction else "")
         for r in results
     ]
     widths = [max(len(str(x)) for x in col) for col in zip(header, *rows, strict=True)]
@@ -115,6 +121,9 @@ def format_results(results: Sequence[CheckResult]) -> str:
     failed = [r for r in results if not r.holds]
     out.append("")
     out.append(f"{len(results) - len(failed)} of {len(results)} identities hold")
+    for r in results:
+        if r.by_construction:
+            out.append(f"by construction: {r.name} {r.equation}: {r.by_construction}")
     for r in failed:
         out.append(f"FAILS {r.name} {r.equation}: {r.detail}")
     return "\n".join(out)
@@ -336,6 +345,16 @@ def _skew(name, equation, model, inertia, coriolis, qdot, n, seed, claim) -> Che
 
 
 # =============================================================== the identities
+#: the identities the derivation makes hold by how it computes the matrices, and how
+BY_CONSTRUCTION = {
+    "A G = 0": "the derivation solves A dq_m = 0 for G (constraints.auxiliary_basis), so "
+               "it checks that solve, not the physics",
+    "L^T J_w^T = 0": "the derivation builds L as the kernel basis of J_w "
+                     "(reduction.tangent_basis), so it checks that construction",
+    "regressor": "the derivation extracts Y as d tau / d a and the known part as tau at "
+                 "a = 0, and refuses a model not linear in a (regressor.py, NotLinearError), "
+                 "so it checks that extraction",
+}
 def check_Q_symmetric(model=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> CheckResult:
     """Q = Q^T, (1)."""
     M = _model(model)
@@ -435,7 +454,9 @@ def check_ML_definite(model=None, samples: int = DEFAULT_SAMPLES, seed: int = 0)
 def check_AG_zero(model=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> CheckResult:
     """A G = 0: G spans the kernel of the Pfaffian matrix, (9)."""
     M = _model(model)
-    return _identity("A G = 0", "(9)", M, M.A * M.G, [M.A, M.G], samples, seed, "A G == 0")
+    return dataclasses.replace(
+        _identity("A G = 0", "(9)", M, M.A * M.G, [M.A, M.G], samples, seed, "A G == 0"),
+        by_construction=BY_CONSTRUCTION["A G = 0"])
 
 
 def check_dhGR_identity(model=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> CheckResult:
@@ -488,8 +509,9 @@ def check_tangent_orthogonal(
 ) -> CheckResult:
     """L^T J_w^T = 0: the tangent basis annihilates the constraint forces, (18)."""
     M = _model(model)
-    return _identity("L^T J_w^T = 0", "(18)", M, M.L.T * M.Jw.T, [M.L, M.Jw], samples, seed,
-                     "L^T J_w^T == 0")
+    return dataclasses.replace(
+        _identity("L^T J_w^T = 0", "(18)", M, M.L.T * M.Jw.T, [M.L, M.Jw], samples, seed,
+                  "L^T J_w^T == 0"), by_construction=BY_CONSTRUCTION["L^T J_w^T = 0"])
 
 
 # =============================================================== the software's objects
@@ -717,11 +739,11 @@ def check_regressor(model=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -
         {s.name for s in (M.known.free_symbols | M.Y.free_symbols) & set(M.unknowns)}
     )
     extra = f"known part / Y depend on the unknowns {', '.join(hidden)}" if hidden else None
-    return _identity(
+    return dataclasses.replace(_identity(
         "M_L zr_dd + C_L zr_d + D_L = known + Y a", "(25), (35)", M, res,
         [M.ML * zr_dd, M.CL * zr_d, M.DL], samples, seed,
         f"residual == 0 with a = ({', '.join(s.name for s in M.unknowns)})", extra,
-    )
+    ), by_construction=BY_CONSTRUCTION["regressor"])
 
 
 def check_power_balance(model=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> CheckResult:

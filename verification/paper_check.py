@@ -57,7 +57,12 @@ class Row:
     """One comparison: a printed entry or statement against the derivation.
 
     ``kind`` is :data:`ENTRY`, :data:`STATEMENT` or :data:`DERIVED`;
-    ``by_construction`` says why the row cannot fail because of the model, if so.
+    ``model_independent`` is computed (:func:`mark_model_independent`): True when the
+    verdict and the correction stay the same on every mutated model of :data:`MUTANTS`
+    (the row tests the print's algebra, not the derivation's matrices), None when not
+    computed; ``by_construction`` says why the derivation makes the row hold, if it does;
+    ``residual`` is a statement's largest relative residual (None for entries);
+    ``moved_by`` the mutants of :data:`MUTANTS` that moved the row.
     """
 
     equation: str
@@ -68,12 +73,17 @@ class Row:
     correction: str | None = None
     kind: str = ENTRY
     by_construction: str | None = None
+    model_independent: bool | None = None
+    residual: float | None = None
+    moved_by: tuple[str, ...] = ()
 
     def as_dict(self) -> dict:
-        """Exactly the keys equation, entry, printed, derived, verdict, correction."""
+        """The keys equation, entry, printed, derived, verdict, correction, kind,
+        model_independent and by_construction (what ``posforce verify --json`` prints)."""
         d = asdict(self)
         return {k: d[k] for k in ("equation", "entry", "printed", "derived", "verdict",
-                                  "correction")}
+                                  "correction", "kind", "model_independent",
+                                  "by_construction")}
 
 
 # ====================================================================== notation
@@ -559,12 +569,15 @@ def _copy(node: ast.expr) -> ast.expr:
     return _parse(ast.unparse(node))
 
 
-def _edits(side: ast.expr, vocabulary: Iterable[str], pool: list[tuple[str, ast.expr]]):
+def _edits(side: ast.expr, vocabulary: Iterable[str], pool: list[tuple[str, ast.expr]],
+           shapes: Mapping[str, tuple] | None = None, exclude: frozenset = frozenset()):
     """Single edits of one side of a statement, as (description, new side).
 
     In order: a transpose added or removed at one name; two names exchanged; the sign
     of one term flipped; one term deleted; a factor inserted after one name; a term
-    of the source statement added.
+    of ``pool`` added; one name replaced by another quantity of the same shape
+    (``shapes``; not by a name in ``exclude``, the statement's own, which would make it
+    another statement).
     """
     n_names = len(_names(side))
     for k in range(n_names):
@@ -606,6 +619,9 @@ def _edits(side: ast.expr, vocabulary: Iterable[str], pool: list[tuple[str, ast.
         for sign in (1, -1):
             yield (f"missing term {'+' if sign > 0 else '-'}{ast.unparse(term)} ({label})",
                    _join(terms + [(sign, term)]))
+    for old, new, node in _exchanges(side, {k: v for k, v in (shapes or {}).items()
+                                            if k not in exclude}):
+        yield f"{new} for {old} (read {ast.unparse(node)})", node
 
 
 def _replace_name(tree: ast.expr, k: int, new: ast.expr) -> ast.expr:
@@ -622,13 +638,16 @@ def _replace_name(tree: ast.expr, k: int, new: ast.expr) -> ast.expr:
 
 
 def search_statement(lhs: ast.expr, rhs: ast.expr, envs, vocabulary: Iterable[str],
-                     pool: list[tuple[str, ast.expr]], most: int = 2) -> str | None:
+                     pool: list[tuple[str, ast.expr]], most: int = 2,
+                     shapes: Mapping[str, tuple] | None = None) -> str | None:
     """The single edits (of either side, at most ``most``) that make the statement hold,
     joined by "; or ", or None if none does.  Each is checked at every point."""
     vocabulary = list(vocabulary)
     found: list[str] = []
     for which, side, other in (("right", rhs, lhs), ("left", lhs, rhs)):
-        for text, new in _edits(side, vocabulary, pool if which == "right" else []):
+        own = frozenset(n.id for n in _names(lhs) + _names(rhs))
+        for text, new in _edits(side, vocabulary, pool if which == "right" else [],
+                                shapes if which == "right" else None, own):
             try:
                 ok, _ = (statement_holds(other, new, envs) if which == "right"
                          else statement_holds(new, other, envs))
@@ -772,7 +791,7 @@ def _constrained_vocabulary(model, ev: _Evaluator) -> list[dict]:
         free = model.free_idx
         envs.append({
             "M1": M1, "C1": C1, "D1": D1, "B1": B1, "Jw": Jw, "L": L, "Z": Z,
-            "C_L": _numeric(model.CL, pt), "Jdot_dw": Jd_w,
+            "C_L": _numeric(model.CL, pt), "Ldot": _numeric(model.Ldot, pt), "Jdot_dw": Jd_w,
             "dzeta": dzeta, "ddzeta": ddw[free], "dw": dw, "ddw": ddw,
             "u": u, "u_p": u_p, "u_f": u_f, "lambda_h": lam, "lambda_d": lam_d,
             "e_lambda": lam - lam_d, "e_w": e_w, "de_w": de_w, "dde_w": ddw - ddw_des,
@@ -794,15 +813,40 @@ _DERIVED_SIDE = {
     "34": "e_lambda from the constrained solve, (26) closed exactly",
 }
 
-#: rows whose comparison cannot fail because of the model, and why
+#: rows the derivation makes hold by its construction, and how (model-independence is
+#: computed instead: :func:`mark_model_independent`)
 BY_CONSTRUCTION = {
-    "10": "checks the print's block algebra only: agrees for any Q, C, G (a "
-          "block-multiplication identity); fails only if the printed formula is wrong",
-    "14": "checks the print's block algebra only: the derived M1, C1, D1, B1 are T^T Q T, "
-          "T^T (C T + Q Tdot), T^T D, T^T B by construction",
-    "18": "cannot fail: the derivation builds L as a basis of the kernel of J_w "
-          "(the identity L^T J_w^T = 0 proves it)",
+    "14": "holds by construction: the derivation computes M1, C1, D1, B1 as T^T Q T, "
+          "T^T (C T + Q Tdot), T^T D, T^T [[B, 0], [0, I]] (reduction.linearized), the "
+          "formulas printed; it fails if the derived M1, C1, D1, B1 do not (a wrong M1)",
+    "18": "holds by construction: the derivation builds L as a basis of the kernel of J_w "
+          "(reduction.tangent_basis; the identity L^T J_w^T = 0 proves it)",
 }
+
+
+def _exchanges(node: ast.expr, shapes: Mapping[str, tuple]) -> Iterable[tuple[str, str,
+                                                                          ast.expr]]:
+    """The expression with one of its names exchanged for another quantity of the same
+    shape (``shapes``: name -> shape of its value), as (old, new, expression)."""
+    for k, target in enumerate(_names(node)):
+        shape = shapes.get(target.id)
+        if shape is None:
+            continue
+        for other in sorted(shapes):
+            if other != target.id and shapes[other] == shape:
+                yield target.id, other, _replace_name(_copy(node), k, ast.Name(other))
+
+
+def _source_pool(source: tuple[str, str], statements: Mapping,
+                 shapes: Mapping[str, tuple]) -> list[tuple[str, ast.expr]]:
+    """Terms a statement may be missing from the statement it says it comes from: that
+    statement's right side, as printed and with one symbol exchanged for another of the
+    same shape (e.g. u_p, the position part (24) of the input, for u)."""
+    src = _parse(statements[source][1])
+    pool = [(f"the right side of ({source[0]})", src)]
+    for old, new, node in _exchanges(src, shapes):
+        pool.append((f"lambda_0: the right side of ({source[0]}) with {new} for {old}", node))
+    return pool
 
 
 def statement_rows(model, statements: Mapping | None = None,
@@ -812,8 +856,9 @@ def statement_rows(model, statements: Mapping | None = None,
     ``statements``: keyed like :data:`derivation.paper.STATEMENTS` (default: that
     transcription); keys given replace the transcription's.  Each verdict is the
     comparison of the two sides at random states (:func:`statement_holds`); a
-    statement that does not hold gets the single-edit corrections that do
-    (:func:`search_statement`).
+    statement that does not hold gets the single edits that make it hold
+    (:func:`search_statement`): edits of its parsed sides, and terms of the statement
+    it says it comes from (:data:`derivation.paper.SOURCES`, :func:`_source_pool`).
     """
     ev = ev or _Evaluator()
     statements = {**paper.STATEMENTS, **(statements or {})}
@@ -823,57 +868,85 @@ def statement_rows(model, statements: Mapping | None = None,
     for (eq, entry), (lhs_text, rhs_text) in statements.items():
         points = envs.get(eq, cons)
         vocabulary = sorted(k for k, v in points[0].items() if np.ndim(v) == 2)
+        shapes = {k: np.shape(v) for k, v in points[0].items()}
         lhs, rhs = _parse(lhs_text), _parse(rhs_text)
-        pool = []
         source = paper.SOURCES.get((eq, entry))
-        if source:
-            src = _parse(statements[source][1].replace("@ u)", "@ u_p)"))
-            pool.append((f"lambda_0: the right side of ({source[0]}) with u_p for u", src))
+        pool = _source_pool(source, statements, shapes) if source else []
         printed = f"{lhs_text} = {rhs_text}"
+        why, residual = "", None
         try:
-            ok, worst = statement_holds(lhs, rhs, points)
-            why = f"max relative residual {worst:.2g}"
+            ok, residual = statement_holds(lhs, rhs, points)
         except IllFormed as exc:
-            ok, why = False, f"ill-formed as printed: {exc}"
+            ok, why = False, f"ill-formed as printed: {exc}; "
+        common = dict(kind=STATEMENT, by_construction=BY_CONSTRUCTION.get(eq),
+                      residual=residual)
         if ok:
             rows.append(Row(eq, entry, printed, _DERIVED_SIDE.get(eq, ""), AGREES, None,
-                            kind=STATEMENT, by_construction=BY_CONSTRUCTION.get(eq)))
+                            **common))
             continue
-        found = search_statement(lhs, rhs, points, vocabulary, pool)
-        corr = why + ("; " + found if found else "; no single-edit correction found")
+        found = search_statement(lhs, rhs, points, vocabulary, pool, shapes=shapes)
+        corr = why + (found or "no single-edit correction found")
         rows.append(Row(eq, entry, printed, _DERIVED_SIDE.get(eq, ""), DIFFERS, corr,
-                        kind=STATEMENT, by_construction=BY_CONSTRUCTION.get(eq)))
+                        **common))
     return rows
 
 
+def _product_terms(shapes: Mapping[str, tuple], shape: tuple, most: int = 3
+                   ) -> Iterable[ast.expr]:
+    """Products of up to ``most`` of the model's matrices (``shapes``: the 2-D ones by
+    name), each possibly transposed, that have the given shape: the terms a statement
+    may be missing."""
+    factors = [(ast.Name(n), sh) for n, sh in sorted(shapes.items()) if len(sh) == 2]
+    factors += [(ast.Attribute(ast.Name(n), "T"), sh[::-1]) for n, sh in sorted(shapes.items())
+                if len(sh) == 2]
+
+    def grow(node, sh, left):
+        if sh == shape:
+            yield node
+        if left == 0:
+            return
+        for f, fsh in factors:
+            if fsh[0] == sh[1]:
+                yield from grow(ast.BinOp(node, ast.MatMult(), f), (sh[0], fsh[1]), left - 1)
+
+    for f, fsh in factors:
+        yield from grow(f, fsh, most - 1)
+
+
 def _extra_rows(model, ev: _Evaluator) -> list[Row]:
-    """Derived checks the print does not state: L_dot, which (21)'s C_L leaves out."""
+    """Derived checks the print does not state: L_dot, which (21)'s C_L leaves out.
+
+    Agrees when L_dot = 0.  Otherwise the correction is searched: the terms of products
+    of the model's quantities (:func:`_product_terms`) that, added to (21) read as
+    L^T C1 L, give the derived C_L at states on the constraint.
+    """
     Ldot_zero = model.Ldot.is_zero_matrix
-    return [Row("21", "Ldot", "(omitted by (21))", short(model.Ldot.T) if not Ldot_zero else "0",
-                AGREES if Ldot_zero else DIFFERS,
-                None if Ldot_zero else "the term L^T M1 Ldot is missing from C_L", kind=DERIVED)]
+    derived = short(model.Ldot.T) if not Ldot_zero else "0"
+    if Ldot_zero:
+        return [Row("21", "Ldot", "(omitted by (21))", derived, AGREES, kind=DERIVED)]
+    points = _constrained_vocabulary(model, ev)
+    shapes = {k: np.shape(v) for k, v in points[0].items() if np.ndim(v) == 2}
+    lhs, rhs = _parse("C_L"), _parse("L.T @ C1 @ L")
+    found = []
+    for term in _product_terms(shapes, shapes["C_L"]):
+        for sign in (1, -1):
+            cand = _join([(1, rhs), (sign, term)])
+            try:
+                ok = statement_holds(lhs, cand, points)[0]
+            except (IllFormed, np.linalg.LinAlgError):
+                continue
+            if ok:
+                found.append(f"{'+' if sign > 0 else '-'}{ast.unparse(term)}")
+        if len(found) == 2:
+            break
+    corr = ("C_L = L.T @ C1 @ L misses the term " + " or ".join(found) if found
+            else "C_L = L.T @ C1 @ L misses a term no product of the model's quantities "
+                 "gives")
+    return [Row("21", "Ldot", "(omitted by (21))", derived, DIFFERS, corr, kind=DERIVED)]
 
 
 # ====================================================================== driver
-def run_paper_check(model=None, printed: Mapping[str, Mapping[str, sp.Expr]] | None = None,
-                    unicycle=None, statements: Mapping | None = None) -> list[Row]:
-    """Compare every printed entry and statement with the derivation.
-
-    Parameters
-    ----------
-    model : the derived :class:`~derivation.model.SymbolicModel` (default: the
-        paper's, eta = (r dphi_r/2, r dphi_l/2)).
-    printed : the printed entries, keyed like :data:`derivation.paper.PRINTED`
-        (default: that transcription); missing equations fall back to it.
-    unicycle : the model in the basis eta = (v, omega), for (46) (default: derived).
-    statements : the printed statements, keyed like :data:`derivation.paper.STATEMENTS`
-        (default: that transcription); missing keys fall back to it.
-    """
-    from ..derivation.model import symbolic_model
-
-    model = model or symbolic_model()
-    unicycle = unicycle or symbolic_model(auxiliary="unicycle")
-    table = {**paper.PRINTED, **(printed or {})}
+def _compare_all(model, unicycle, table: Mapping, statements: Mapping | None) -> list[Row]:
     ev = _Evaluator()
     derived = _derived_matrices(model)
     rows: list[Row] = []
@@ -889,17 +962,159 @@ def run_paper_check(model=None, printed: Mapping[str, Mapping[str, sp.Expr]] | N
     return rows
 
 
+class Mutated:
+    """A model-like object: the given attributes replaced, all others from ``base``."""
+
+    def __init__(self, base, **replaced):
+        self._base, self._replaced = base, replaced
+
+    def __getattr__(self, name):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        if name in self._replaced:
+            return self._replaced[name]
+        return getattr(self._base, name)
+
+
+def _ones(rows: int, cols: int) -> sp.Matrix:
+    """A constant matrix with every entry nonzero and distinct: (i + 1) + (j + 1) / 10."""
+    return sp.Matrix(rows, cols, lambda i, j: sp.Rational(10 * (i + 1) + j + 1, 10))
+
+
+def _tangent_basis(model, Jw: sp.Matrix) -> sp.Matrix:
+    """L of (17)-(18) for another J_w (one constraint): the kernel basis with the
+    identity on the free coordinates, as the derivation builds it."""
+    free, (c,) = list(model.free_idx), list(model.constrained_idx)
+    L = sp.zeros(Jw.shape[1], len(free))
+    for col, i in enumerate(free):
+        L[i, col] = 1
+        L[c, col] = -Jw[0, i] / Jw[0, c]
+    return L
+
+
+def _mutate_generalized(model, unicycle):
+    """Q -> 3 Q + K (symmetric), C -> 2 C + K', D -> -5 D + k, B -> 2 B + K'' (and its
+    block form): the model of (1)-(2)."""
+    n7 = len(model.q)
+    K = _ones(n7, n7)
+    B = 2 * model.B + _ones(*model.B.shape)
+    Bfull = sp.Matrix(model.Bfull)
+    Bfull[:B.shape[0], :B.shape[1]] = B
+    return Mutated(model, Q=3 * model.Q + K + K.T, C=2 * model.C + _ones(n7, n7).T,
+                   D=-5 * model.D + _ones(n7, 1), B=B, Bfull=Bfull), unicycle
+
+
+def _mutate_linearized(model, unicycle):
+    """M1 -> 3 M1 + diag(1, 2, 3, 4), C1 -> 2 C1, D1 -> -5 D1 + (1.1, 2.1, 3.1, 4.1),
+    B1 -> 2 B1 + diag(1, 2, 3, 4): the model of (13)-(14)."""
+    d4 = sp.diag(1, 2, 3, 4)
+    return Mutated(model, M1=3 * model.M1 + d4, C1=2 * model.C1,
+                   D1=-5 * model.D1 + _ones(4, 1), B1=2 * model.B1 + d4), unicycle
+
+
+def _mutate_kinematics(model, unicycle):
+    """A -> 2 A + K, G -> 2 G + K, R -> 2 R + K (both bases), J_w -> 3 J_w + K with L its
+    kernel basis: the constraints and the linearizing output."""
+    Jw = 3 * model.Jw + _ones(*model.Jw.shape)
+    return (Mutated(model, A=2 * model.A + _ones(*model.A.shape),
+                    G=2 * model.G + _ones(*model.G.shape),
+                    R=2 * model.R + _ones(*model.R.shape), Jw=Jw, L=_tangent_basis(model, Jw)),
+            Mutated(unicycle, R=2 * unicycle.R + _ones(*unicycle.R.shape)))
+
+
+def _mutate_reduced(model, unicycle):
+    """J_w_dot w_dot -> J_w_dot w_dot + 1.1, L_dot -> L_dot + K, C_L -> 2 C_L + K: the
+    time derivatives on the constraint and the reduced model (21)."""
+    return Mutated(model, Jw_dot_dw=model.Jw_dot_dw + _ones(*model.Jw_dot_dw.shape),
+                   Ldot=model.Ldot + _ones(*model.Ldot.shape),
+                   CL=2 * model.CL + _ones(*model.CL.shape)), unicycle
+
+
+#: the mutated models of :func:`mark_model_independent`, by name: every matrix the check
+#: reads is replaced by another in one of them (scaled, with a constant matrix K of
+#: distinct nonzero entries added, so that zero entries become nonzero), keeping only
+#: the relation the derivation builds L by (the kernel of J_w)
+MUTANTS = {
+    "Q, C, D, B": _mutate_generalized,
+    "M1, C1, D1, B1": _mutate_linearized,
+    "A, G, R, J_w, L": _mutate_kinematics,
+    "J_w_dot w_dot, L_dot, C_L": _mutate_reduced,
+}
+
+
+def _key(row: Row) -> tuple:
+    return row.verdict, row.correction
+
+
+def mark_model_independent(rows: list[Row], model, unicycle, table: Mapping,
+                           statements: Mapping | None) -> list[Row]:
+    """The rows with ``model_independent`` computed: the check runs once more on every
+    model of :data:`MUTANTS`, and a row whose verdict and correction do not move on any
+    of them is model-independent (it tests the print's own algebra, e.g. a block
+    product, or the constrained solve the check builds, not the derivation's matrices).
+    """
+    moved: dict[tuple[str, str], list[str]] = {}
+    for name, mutate in MUTANTS.items():
+        m_model, m_unicycle = mutate(model, unicycle)
+        other = {(r.equation, r.entry): r for r in _compare_all(m_model, m_unicycle, table,
+                                                                  statements)}
+        for r in rows:
+            o = other.get((r.equation, r.entry))
+            if o is None or _key(o) != _key(r):
+                moved.setdefault((r.equation, r.entry), []).append(name)
+    return [dataclasses.replace(r, model_independent=(r.equation, r.entry) not in moved,
+                                moved_by=tuple(moved.get((r.equation, r.entry), ())))
+            for r in rows]
+
+
+def run_paper_check(model=None, printed: Mapping[str, Mapping[str, sp.Expr]] | None = None,
+                    unicycle=None, statements: Mapping | None = None,
+                    independence: bool = True) -> list[Row]:
+    """Compare every printed entry and statement with the derivation.
+
+    Parameters
+    ----------
+    model : the derived :class:`~derivation.model.SymbolicModel` (default: the
+        paper's, eta = (r dphi_r/2, r dphi_l/2)).
+    printed : the printed entries, keyed like :data:`derivation.paper.PRINTED`
+        (default: that transcription); missing equations fall back to it.
+    unicycle : the model in the basis eta = (v, omega), for (46) (default: derived).
+    statements : the printed statements, keyed like :data:`derivation.paper.STATEMENTS`
+        (default: that transcription); missing keys fall back to it.
+    independence : compute each row's ``model_independent``
+        (:func:`mark_model_independent`: the check once more on each of
+        :data:`MUTANTS`); False leaves it None.
+    """
+    from ..derivation.model import symbolic_model
+
+    model = model or symbolic_model()
+    unicycle = unicycle or symbolic_model(auxiliary="unicycle")
+    table = {**paper.PRINTED, **(printed or {})}
+    rows = _compare_all(model, unicycle, table, statements)
+    if independence:
+        rows = mark_model_independent(rows, model, unicycle, table, statements)
+    return rows
+
+
 def _cut(text: str | None, width: int) -> str:
     text = "" if text is None else " ".join(str(text).split())
     return text if len(text) <= width else text[: width - 3] + "..."
 
 
+def _model_note(row: Row) -> str:
+    """'independent' (computed), 'by constr.' (the derivation makes it hold), both, or ''."""
+    notes = (["independent"] if row.model_independent else []) + (
+        ["by constr."] if row.by_construction else [])
+    return ", ".join(notes)
+
+
 def format_table(rows: Iterable[Row], width: int = 44, correction_width: int = 90) -> str:
-    """A plain-text table; long expressions are cut to ``width`` characters."""
+    """A plain-text table; long expressions are cut to ``width`` characters.  The column
+    'model' says which rows are model-independent (computed) or hold by construction."""
     rows = list(rows)
-    head = ("eq", "entry", "printed", "derived", "verdict", "correction")
+    head = ("eq", "entry", "printed", "derived", "verdict", "model", "correction")
     data = [(r.equation, r.entry, _cut(r.printed, width), _cut(r.derived, width), r.verdict,
-             _cut(r.correction, correction_width)) for r in rows]
+             _model_note(r), _cut(r.correction, correction_width)) for r in rows]
     widths = [max(len(h), *(len(d[k]) for d in data)) if data else len(h)
               for k, h in enumerate(head)]
     line = "  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True))
@@ -950,8 +1165,9 @@ def counts(rows: Iterable[Row]) -> dict[str, dict[str, int]]:
 
 
 def summary(rows: Iterable[Row]) -> str:
-    """Counts by kind of row, the kinds of correction found, the rows that cannot fail
-    because of the model, and the readings taken of ambiguous places in the print."""
+    """Counts by kind of row, the kinds of correction found, the rows that are
+    model-independent (computed) or hold by construction, and the readings taken of
+    ambiguous places in the print."""
     rows = list(rows)
     n_ok = sum(r.verdict == AGREES for r in rows)
     n_bad = sum(r.verdict == DIFFERS for r in rows)
@@ -973,13 +1189,23 @@ def summary(rows: Iterable[Row]) -> str:
                      + ", ".join(f"({k}) {v}" for k, v in by_eq.items()))
     if kinds:
         lines.append("corrections found: " + "; ".join(f"{k} x{v}" for k, v in kinds.items()))
+    indep = [f"({r.equation}) {r.entry}" for r in rows if r.model_independent]
+    if any(r.model_independent is not None for r in rows):
+        lines.append(f"model-independent ({len(indep)} rows: verdict and correction unchanged "
+                     f"on each of the {len(MUTANTS)} mutated models, with "
+                     + "; ".join(MUTANTS) + f" replaced): {', '.join(indep)}")
+        moved: dict[tuple[str, ...], list[str]] = {}
+        for r in rows:
+            if r.kind != ENTRY and r.moved_by and len(r.moved_by) < len(MUTANTS):
+                moved.setdefault(r.moved_by, []).append(f"({r.equation}) {r.entry}")
+        for by, which in moved.items():
+            lines.append(f"moved only by replacing {' / '.join(by)}: " + ", ".join(which))
     fixed: dict[str, list[str]] = {}
     for r in rows:
         if r.by_construction:
             fixed.setdefault(r.by_construction, []).append(f"({r.equation}) {r.entry}")
     for why, which in fixed.items():
-        lines.append(f"cannot fail because of the model ({len(which)} rows: "
-                     f"{', '.join(which)}): {why}")
+        lines.append(f"{len(which)} rows ({', '.join(which)}) {why}")
     compared = {r.equation for r in rows}
     for eq, notes in paper.NOTES.items():
         if eq in compared:
@@ -999,8 +1225,8 @@ if __name__ == "__main__":  # pragma: no cover
     _main()
 
 
-__all__ = ["AGREES", "DERIVED", "DIFFERS", "ENTRY", "STATEMENT", "Row", "compare", "counts",
-           "correction_kinds", "display", "search_statement", "statement_holds", "statement_rows",
-           "find_correction", "format_table", "run_paper_check", "short", "simplify_small",
-           "summary"]
+__all__ = ["AGREES", "DERIVED", "DIFFERS", "ENTRY", "MUTANTS", "STATEMENT", "Mutated", "Row",
+           "compare", "counts", "correction_kinds", "display", "find_correction",
+           "format_table", "mark_model_independent", "run_paper_check", "search_statement",
+           "short", "simplify_small", "statement_holds", "statement_rows", "summary"]
 

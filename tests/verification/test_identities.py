@@ -388,9 +388,22 @@ def test_run_all_holds_on_the_derived_model_and_formats_a_table(M):
     assert ids.all_hold(results), ids.format_results(results)
     table = ids.format_results(results)
     assert table.splitlines()[0].split() == ["identity", "equation", "method", "residual",
-                                             "verdict"]
+                                             "verdict", "note"]
     assert f"{len(results)} of {len(results)} identities hold" in table
     assert "FAILS" not in table
+
+
+def test_the_identities_that_hold_by_construction_say_so_in_their_row(M):
+    results = {r.name: r for r in ids.run_all(M, samples=3)}
+    marked = {name for name, r in results.items() if r.by_construction}
+    assert marked == {"A G = 0", "L^T J_w^T = 0", "M_L zr_dd + C_L zr_d + D_L = known + Y a"}
+    assert "auxiliary_basis" in results["A G = 0"].by_construction
+    assert "tangent_basis" in results["L^T J_w^T = 0"].by_construction
+    table = ids.format_results(list(results.values()))
+    lines = {line.split("  ")[0]: line for line in table.splitlines()}
+    assert lines["A G = 0"].rstrip().endswith("by construction")
+    assert not lines["Q symmetric"].rstrip().endswith("by construction")
+    assert "by construction: L^T J_w^T = 0 (18): the derivation builds L" in table
 
 
 def test_all_hold_and_the_table_report_a_failing_check(M):

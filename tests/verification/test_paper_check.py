@@ -28,7 +28,8 @@ from posforce.verification.paper_check import (
     summary,
 )
 
-FIELDS = ["equation", "entry", "printed", "derived", "verdict", "correction"]
+FIELDS = ["equation", "entry", "printed", "derived", "verdict", "correction", "kind",
+          "model_independent", "by_construction"]
 
 
 @pytest.fixture(scope="module")
@@ -68,6 +69,8 @@ def test_rows_have_exactly_the_documented_fields(rows):
     for r in rows:
         assert list(r.as_dict()) == FIELDS
         assert r.verdict in (AGREES, DIFFERS)
+        assert r.kind in (ENTRY, STATEMENT, DERIVED)
+        assert r.model_independent in (True, False)
         if r.verdict == DIFFERS:
             assert r.correction, r
 
@@ -185,11 +188,48 @@ def test_eq14_block_formulas_agree_with_the_derived_M1_C1_D1_B1(rows):
     assert all(r.verdict == AGREES for r in r14), [r for r in r14 if r.verdict != AGREES]
 
 
-def test_block_rows_say_they_check_the_prints_algebra_only(rows):
+#: the rows whose verdict and correction no mutated model moves (computed)
+MODEL_INDEPENDENT = {("10", f"{m} block {b}") for m, b in (
+    ("M", 11), ("M", 12), ("M", 21), ("M", 22), ("C", 11), ("C", 12), ("C", 21), ("C", 22),
+    ("B", 11))} | {("18", "L^T J_xi^T"), ("23", "Z")}
+
+
+def test_exactly_these_rows_are_model_independent(rows):
+    # computed by running the check on the mutated models of MUTANTS: (10)'s blocks are
+    # block products of the model's own Q, C, G (C block 21 differs for any of them),
+    # (23) Z is the KKT algebra of the check's constrained solve, and (18) holds for any
+    # J_w with L built as its kernel
+    assert {(r.equation, r.entry) for r in rows if r.model_independent} == MODEL_INDEPENDENT
+    by_eq = {r.entry: r for r in rows if r.equation in ("19", "23", "33", "34")}
+    # the relations after (23) depend on the model through J_w_dot w_dot = 0 (22)
+    for entry in ("reduced dynamics", "lambda_h", "lambda_h rewritten", "force error"):
+        assert "J_w_dot w_dot, L_dot, C_L" in by_eq[entry].moved_by, by_eq[entry]
+    # no replaced matrix leaves an entry row unmoved
+    assert all(r.moved_by for r in rows if r.kind == ENTRY)
+
+
+def test_a_row_is_model_independent_only_if_no_mutant_moves_it(models, monkeypatch):
+    # a mutant set that leaves Q, C, D alone cannot move the rows of (40): they would be
+    # called model-independent -- so the marking really rests on the mutants
+    from posforce.verification import paper_check as pc
+
+    model, unicycle = models
+    rows = pc._compare_all(model, unicycle, dict(paper.PRINTED), None)
+    monkeypatch.setattr(pc, "MUTANTS", {k: v for k, v in pc.MUTANTS.items()
+                                        if k != "Q, C, D, B"})
+    marked = pc.mark_model_independent(rows, model, unicycle, dict(paper.PRINTED), None)
+    q11 = next(r for r in marked if (r.equation, r.entry) == ("40", "Q11"))
+    assert q11.model_independent and not q11.moved_by
+
+
+def test_rows_held_by_construction_say_so(rows):
     for r in rows:
-        if r.equation in ("10", "14"):
-            assert r.kind == STATEMENT and "block algebra" in r.by_construction, r
-    assert "cannot fail" in next(r for r in rows if r.equation == "18").by_construction
+        if r.equation == "14":
+            assert r.kind == STATEMENT and "reduction.linearized" in r.by_construction, r
+        elif r.equation == "18":
+            assert "kernel of J_w" in r.by_construction
+        else:
+            assert r.by_construction is None, r
 
 
 # ------------------------------------------------------------------ (18)-(23)
@@ -215,6 +255,33 @@ def test_printed_Z_needs_a_transpose(row):
 def test_force_relation_33_misses_lambda_0(row):
     for entry in ("lambda_h rewritten", "lambda_h"):
         _differs(row("33", entry), "missing term +Z @ (C1 @ dw + D1 - B1 @ u_p)", "lambda_0")
+
+
+def test_the_lambda_0_correction_is_found_for_a_rewritten_23(models):
+    # the search exchanges symbols of the parsed source statement (u_p for u), whatever
+    # the order of its terms; a string edit of "@ u)" found nothing here
+    model, _ = models
+    rewritten = {("23", "lambda_h"): ("lambda_h", "Z @ (C1 @ dw - B1 @ u + D1)")}
+    after = {(r.equation, r.entry): r for r in statement_rows(model, rewritten)}
+    assert after[("23", "lambda_h")].verdict == AGREES
+    for key in (("33", "lambda_h rewritten"), ("33", "lambda_h"), ("34", "force error")):
+        _differs(after[key], "missing term +Z @ (C1 @ dw - B1 @ u_p + D1)",
+                 "lambda_0: the right side of (23) with u_p for u")
+
+
+def test_the_L_dot_row_searches_its_correction(models):
+    # a model whose L moves (L_dot != 0) with the C_L it then has: the check finds the
+    # missing term of (21) among products of the model's quantities
+    from posforce.verification.paper_check import Mutated, _Evaluator, _extra_rows
+
+    model, _ = models
+    Ldot = sp.zeros(4, 3)
+    Ldot[3, 2] = sp.cos(robot.q1) * model.dw[2]
+    CL = model.L.T * (model.M1 * Ldot + model.C1 * model.L)
+    (r,) = _extra_rows(Mutated(model, Ldot=Ldot, CL=CL), _Evaluator())
+    _differs(r, "misses the term +L.T @ M1 @ Ldot")
+    (r0,) = _extra_rows(model, _Evaluator())
+    assert r0.verdict == AGREES and r0.correction is None
 
 
 def test_force_relation_34_misses_lambda_0(row):
@@ -283,7 +350,8 @@ def test_summary_counts_entries_statements_and_derived_checks_separately(rows):
     assert f"{c[ENTRY]['rows']} printed entries" in text
     assert f"{c[STATEMENT]['rows']} printed statements" in text
     assert f"{c[DERIVED]['rows']} derived extra checks" in text
-    assert "cannot fail because of the model" in text
+    assert f"model-independent ({len(MODEL_INDEPENDENT)} rows" in text
+    assert "holds by construction" in text
 
 
 # ------------------------------------------------------------------ the check itself
@@ -292,7 +360,8 @@ def test_check_flags_a_corrupted_print(models):
     # flip the sign of an agreeing entry, through the full run
     corrupted = dict(paper.PRINTED["42"])
     corrupted["A11"] = -corrupted["A11"]
-    rows = run_paper_check(model, printed={"42": corrupted}, unicycle=unicycle)
+    rows = run_paper_check(model, printed={"42": corrupted}, unicycle=unicycle,
+                           independence=False)
     a11 = next(r for r in rows if (r.equation, r.entry) == ("42", "A11"))
     _differs(a11, "sign flip of the whole entry")
     # a flipped term, a swapped angle, a dropped term, an extra term, a dropped factor
@@ -333,7 +402,7 @@ def test_check_accepts_a_correct_print(models):
         "41": {paper.entry_name("41", i, j): model.C[i, j] for i in range(7) for j in range(7)},
         "D": {paper.entry_name("D", i): model.D[i] for i in range(7)},
     }
-    rows = run_paper_check(model, printed=fixed, unicycle=unicycle)
+    rows = run_paper_check(model, printed=fixed, unicycle=unicycle, independence=False)
     for r in rows:
         if r.equation in fixed:
             assert r.verdict == AGREES, r
@@ -359,7 +428,8 @@ def test_find_correction_names_the_typo_before_other_repairs(models):
 def test_format_table_is_readable_and_cuts_long_expressions(rows):
     text = format_table(rows, width=40)
     lines = text.splitlines()
-    assert lines[0].split()[:6] == ["eq", "entry", "printed", "derived", "verdict", "correction"]
+    assert lines[0].split()[:7] == ["eq", "entry", "printed", "derived", "verdict", "model",
+                                    "correction"]
     assert len(lines) == len(rows) + 2
     assert "..." in text
     assert any(line.startswith("40") and "Q11" in line for line in lines)
