@@ -8,6 +8,12 @@ a 50 us output step, where the 10 ms grid alone sees less than half of it.
 
 from __future__ import annotations
 
+import contextlib
+import io
+import json
+import os
+import subprocess
+import sys
 from dataclasses import replace
 
 import numpy as np
@@ -16,8 +22,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from posforce.recording.reader import inspect_main, read_recording
 from posforce.report.summary import format_summary
-from posforce.simulation.metrics import ACTUATORS, peak_abs, summarize
+from posforce.simulation.metrics import (
+    ACTUATORS,
+    NEGATIVE_INTERVALS_LISTED,
+    negative_intervals,
+    peak_abs,
+    summarize,
+)
 from posforce.simulation.runner import simulate
 from posforce.simulation.scenario import paper_scenario
 
@@ -134,3 +147,149 @@ def test_peak_abs_is_the_largest_sample_of_grid_and_dense(data, n, m, k):
         at = all_t[all_v[:, j] == peaks[j]]
         assert times[j] == at.min()  # reached there, and the first time
     assert np.all(peaks >= np.abs(v).max(axis=0))
+
+
+# ---------------------------------------------------------------------------------------
+# where the contact force was negative (issue 18): the floor had to pull the tip
+
+
+def _boundaries(data, h: float) -> list[tuple[float, float]]:
+    """A random set of disjoint intervals around [0, 10]: lengths and gaps of at least
+    5 h, the first may start before 0 and the last end after 10."""
+    p = data.draw(st.floats(-1.0, 1.0), label="first start")
+    cuts = [p]
+    for step in data.draw(st.lists(st.floats(5 * h, 2.0), max_size=16), label="lengths"):
+        p += step
+        cuts.append(p)
+    pairs = list(zip(cuts[0::2], cuts[1::2], strict=False))
+    return [(a, b) for a, b in pairs if b > 0.0 and a < 10.0]
+
+
+@settings(max_examples=80, deadline=None)
+@given(data=st.data(), amplitude=st.floats(1e-3, 1e4), seed=st.integers(0, 2**32 - 1))
+def test_negative_intervals_of_a_known_signal_are_recovered_to_the_sampling(
+        data, amplitude, seed):
+    """A smooth signal negative exactly on a random set of intervals, sampled on a 0.5 s
+    grid plus 2000 jittered dense samples handed over in random order: each crossing is
+    found between the two samples that bracket it (the count exactly, every end within
+    the largest spacing), the ends clipped to the samples, the minimum the smallest
+    sample."""
+    h = 0.01
+    rng = np.random.default_rng(seed)
+    truth = _boundaries(data, h)
+
+    def signal(t: np.ndarray) -> np.ndarray:  # < 0 inside the intervals, > 0 outside
+        if not truth:
+            return amplitude * (1.0 + 0.1 * np.sin(t))
+        d = np.min([np.maximum(a - t, t - b) for a, b in truth], axis=0)
+        return amplitude * np.tanh(3.0 * d) * (1.0 + 0.5 * np.sin(7.0 * t) ** 2)
+
+    t = np.linspace(0.0, 10.0, 21)
+    fine = np.linspace(0.0, 10.0, 2001)[1:-1]
+    dense_t = rng.permutation(fine + rng.uniform(-0.4, 0.4, fine.size) * (fine[1] - fine[0]))
+    got = negative_intervals(t, signal(t)[:, None], dense_t, signal(dense_t)[:, None],
+                             listed=100)
+    all_t = np.sort(np.concatenate((t, dense_t)))
+    spacing = np.diff(all_t).max()
+    assert spacing < h
+    expected = [(max(a, 0.0), min(b, 10.0)) for a, b in truth]
+    assert got["count"] == len(expected) == len(got["intervals"])
+    for (a, b), (ga, gb) in zip(expected, got["intervals"], strict=True):
+        assert abs(ga - a) <= spacing and abs(gb - b) <= spacing
+        assert ga < gb
+    assert got["total"] == pytest.approx(sum(b - a for a, b in expected),
+                                         abs=2 * spacing * len(expected) + 1e-12)
+    values = np.concatenate((signal(t), signal(dense_t)))
+    times = np.concatenate((t, dense_t))
+    assert got["min"] == values.min()
+    assert got["min_t"] == times[values == values.min()].min()
+    assert (got["min"] < 0) == bool(expected)
+
+
+def test_negative_intervals_bounds_the_list_and_reads_the_ends_and_zero():
+    t = np.arange(10.0)
+    v = np.array([-1.0, 1.0, -1.0, 0.0, -3.0, 1.0, 0.0, 2.0, -2.0, -2.0])
+    got = negative_intervals(t, v, listed=2)
+    # negative at the first sample: from t[0]; zero is not negative; negative to the end
+    assert got["count"] == 4
+    assert got["intervals"] == [[0.0, 0.5], [1.5, 3.0]]
+    assert got["total"] == pytest.approx(0.5 + 1.5 + 1.75 + 1.5)  # all four, not the listed
+    assert (got["min"], got["min_t"]) == (-3.0, 4.0)
+    full = negative_intervals(t, v)["intervals"]
+    np.testing.assert_allclose(full, [[0.0, 0.5], [1.5, 3.0], [3.0, 4.75], [7.5, 9.0]])
+    none = negative_intervals(t, np.abs(v))
+    assert (none["count"], none["total"], none["intervals"]) == (0, 0.0, [])
+    assert none["min"] == 0.0 and none["min_t"] == 3.0
+    with pytest.raises(ValueError, match="dense_t"):
+        negative_intervals(t, v, dense_values=v)
+
+
+def test_the_adaptive_paper_run_reports_where_the_floor_had_to_pull(paper_runs):
+    """The adaptive start-up swings the contact force to about -1.5e3 N: the summary's
+    most negative value agrees to 1 % with a 50 us recording of the same run (the 10 ms
+    grid alone sees half of it), and its intervals agree in number and to 10 us at every
+    end with those of a 2 us sampling of it."""
+    _, coarse, fine, finest = paper_runs
+    summary = coarse.summary
+    lam = fine.signals["lambda_h"][:, 0]
+    assert summary["min_lambda_h"] == pytest.approx(lam.min(), rel=0.01)
+    assert -1600 < summary["min_lambda_h"] < -1400
+    assert summary["min_lambda_h_t"] == pytest.approx(float(fine.t[np.argmin(lam)]), abs=1e-4)
+    assert coarse.signals["lambda_h"].min() > 0.6 * summary["min_lambda_h"]
+    intervals = summary["negative_lambda_h_intervals"]
+    assert 0 < len(intervals) <= NEGATIVE_INTERVALS_LISTED <= summary["negative_lambda_h_count"]
+    reference = negative_intervals(finest.t, finest.signals["lambda_h"], listed=1000)
+    ours = negative_intervals(coarse.t, coarse.signals["lambda_h"], coarse.dense_t,
+                              coarse.dense["lambda_h"], listed=1000)
+    assert ours["intervals"][:NEGATIVE_INTERVALS_LISTED] == intervals
+    assert ours["count"] == reference["count"] == summary["negative_lambda_h_count"]
+    assert np.abs(np.subtract(ours["intervals"], reference["intervals"])).max() < 1e-5
+    assert summary["negative_lambda_h_time"] == pytest.approx(reference["total"], rel=1e-3)
+    assert intervals[0][0] == pytest.approx(0.0057, abs=1e-4)  # the first pull, at 5.7 ms
+    table = format_summary({"adaptive": summary})
+    assert "negative_lambda_h interval 1 [s]" in table
+    assert f"{summary['negative_lambda_h_count'] - 5}" in table.split(
+        "negative_lambda_h intervals not shown")[1].splitlines()[0]
+
+
+def test_the_nonadaptive_paper_run_never_needs_the_floor_to_pull():
+    """The nonadaptive case presses on the floor throughout: no negative interval, the
+    smallest contact force (9.56 N, early in the start-up) agrees to 1 % with a 50 us
+    recording of its first second."""
+    s = paper_scenario()
+    run = simulate(s, "nonadaptive", progress=False)
+    fine = simulate(replace(s, horizon=1.0, output_dt=5e-5), "nonadaptive", progress=False)
+    assert run.status == fine.status == "completed"
+    summary = run.summary
+    assert summary["negative_lambda_h_count"] == 0
+    assert summary["negative_lambda_h_time"] == 0.0
+    assert summary["negative_lambda_h_intervals"] == []
+    assert summary["min_lambda_h_t"] < 1.0
+    assert summary["min_lambda_h"] == pytest.approx(fine.signals["lambda_h"].min(), rel=0.01)
+    assert summary["min_lambda_h"] > 9.0
+    assert "negative_lambda_h interval" not in format_summary({"nonadaptive": summary})
+
+
+def test_inspect_prints_the_recorded_negative_intervals(tmp_path):
+    """``posforce inspect`` of a recording gives the run's intervals (taken over the
+    solver's steps), not the ones its 10 ms grid alone would give."""
+    (tmp_path / "s.toml").write_text("[simulation]\nhorizon = 0.3\n")
+    env = dict(os.environ, MPLBACKEND="Agg")
+    proc = subprocess.run(
+        [sys.executable, "-m", "posforce", "simulate", "--case", "adaptive", "--scenario",
+         "s.toml", "--out", "out", "--no-figures", "--json"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    run = json.loads(proc.stdout)["adaptive"]
+    assert run["negative_lambda_h_count"] > 0
+    [path] = (tmp_path / "out").glob("*.rrd")
+    t, signals, _ = read_recording(path)
+    grid = negative_intervals(t, signals["lambda_h"])  # what the recorded grid alone gives
+    assert grid["count"] != run["negative_lambda_h_count"]
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert inspect_main(path, as_json=True) == 0
+    shown = json.loads(buf.getvalue())["summary"]
+    for key in ("negative_lambda_h_count", "negative_lambda_h_time",
+                "negative_lambda_h_intervals", "min_lambda_h", "min_lambda_h_t"):
+        np.testing.assert_allclose(shown[key], run[key], rtol=1e-12, err_msg=key)
