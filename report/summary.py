@@ -13,6 +13,7 @@ LABELS: dict[str, str] = {
     "peak_abs_torque_t": "peak_abs_torque_t [s]",
     "peak_abs_u_f_t": "peak_abs_u_f_t [s]",
     "negative_lambda_h_time": "negative_lambda_h_time [s]",
+    "negative_lambda_h_span": "negative_lambda_h_span (first start, last end) [s]",
     "min_lambda_h": "min_lambda_h [N]",
     "min_lambda_h_t": "min_lambda_h_t [s]",
 }

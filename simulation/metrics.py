@@ -84,8 +84,9 @@ def negative_intervals(t: np.ndarray, values: np.ndarray, dense_t: np.ndarray | 
     -------
     dict
         ``count`` (int), ``total`` (the summed length [s]), ``intervals`` (the first
-        ``listed`` as ``[start, end]``), ``min`` and ``min_t`` (the smallest sample and
-        the first time it is reached; 0 and 0 without samples).
+        ``listed`` as ``[start, end]``), ``span`` (``[start, end]`` from the first
+        interval's start to the last one's end, None without any), ``min`` and ``min_t``
+        (the smallest sample and the first time it is reached; 0 and 0 without samples).
 
     Notes
     -----
@@ -108,7 +109,8 @@ def negative_intervals(t: np.ndarray, values: np.ndarray, dense_t: np.ndarray | 
         t, v = np.concatenate((t, dt)), np.concatenate((v, dv))
     order = np.argsort(t, kind="stable")
     t, v = t[order], v[order]
-    out: dict = {"count": 0, "total": 0.0, "intervals": [], "min": 0.0, "min_t": 0.0}
+    out: dict = {"count": 0, "total": 0.0, "intervals": [], "span": None, "min": 0.0,
+                 "min_t": 0.0}
     finite = np.isfinite(v)
     if finite.any():
         k = int(np.argmin(np.where(finite, v, np.inf)))
@@ -139,6 +141,7 @@ def negative_intervals(t: np.ndarray, values: np.ndarray, dense_t: np.ndarray | 
     out["count"] = int(start.size)
     out["total"] = float(np.sum(end - start))
     out["intervals"] = np.column_stack((start, end))[:listed].tolist()
+    out["span"] = [float(start[0]), float(end[-1])]
     return out
 
 
@@ -160,7 +163,8 @@ def summarize(t: np.ndarray, signals: dict[str, np.ndarray], extra: dict | None 
     same samples (:func:`negative_intervals`): ``negative_lambda_h_count`` intervals,
     ``negative_lambda_h_time`` seconds in all, the first
     :data:`NEGATIVE_INTERVALS_LISTED` of them as ``[start, end]``
-    (``negative_lambda_h_intervals``), and the most negative value, or the smallest if
+    (``negative_lambda_h_intervals``), the first one's start and the last one's end
+    (``negative_lambda_h_span``), and the most negative value, or the smallest if
     none is negative (``min_lambda_h``, at ``min_lambda_h_t``).  The final
     ``e_lambda`` is signed.  ``extra`` (wall time, right-hand-side evaluations, ...)
     is appended as given.
@@ -212,6 +216,7 @@ def summarize(t: np.ndarray, signals: dict[str, np.ndarray], extra: dict | None 
         out["negative_lambda_h_count"] = neg["count"]
         out["negative_lambda_h_time"] = neg["total"]
         out["negative_lambda_h_intervals"] = neg["intervals"]
+        out["negative_lambda_h_span"] = neg["span"]
         out["min_lambda_h"] = neg["min"]
         out["min_lambda_h_t"] = neg["min_t"]
     if "a_hat" in signals and np.asarray(signals["a_hat"]).size:

@@ -204,6 +204,8 @@ def test_negative_intervals_of_a_known_signal_are_recovered_to_the_sampling(
     assert got["min"] == values.min()
     assert got["min_t"] == times[values == values.min()].min()
     assert (got["min"] < 0) == bool(expected)
+    assert got["span"] == ([got["intervals"][0][0], got["intervals"][-1][1]] if expected
+                           else None)
 
 
 def test_negative_intervals_bounds_the_list_and_reads_the_ends_and_zero():
@@ -217,8 +219,9 @@ def test_negative_intervals_bounds_the_list_and_reads_the_ends_and_zero():
     assert (got["min"], got["min_t"]) == (-3.0, 4.0)
     full = negative_intervals(t, v)["intervals"]
     np.testing.assert_allclose(full, [[0.0, 0.5], [1.5, 3.0], [3.0, 4.75], [7.5, 9.0]])
+    assert got["span"] == [0.0, 9.0]  # over all four, not the listed
     none = negative_intervals(t, np.abs(v))
-    assert (none["count"], none["total"], none["intervals"]) == (0, 0.0, [])
+    assert (none["count"], none["total"], none["intervals"], none["span"]) == (0, 0.0, [], None)
     assert none["min"] == 0.0 and none["min_t"] == 3.0
     with pytest.raises(ValueError, match="dense_t"):
         negative_intervals(t, v, dense_values=v)
@@ -245,6 +248,8 @@ def test_the_adaptive_paper_run_reports_where_the_floor_had_to_pull(paper_runs):
     assert ours["count"] == reference["count"] == summary["negative_lambda_h_count"]
     assert np.abs(np.subtract(ours["intervals"], reference["intervals"])).max() < 1e-5
     assert summary["negative_lambda_h_time"] == pytest.approx(reference["total"], rel=1e-3)
+    assert summary["negative_lambda_h_span"] == ours["span"]
+    assert summary["negative_lambda_h_span"] == pytest.approx(reference["span"], abs=1e-5)
     assert intervals[0][0] == pytest.approx(0.0057, abs=1e-4)  # the first pull, at 5.7 ms
     table = format_summary({"adaptive": summary})
     assert "negative_lambda_h interval 1 [s]" in table
@@ -264,6 +269,7 @@ def test_the_nonadaptive_paper_run_never_needs_the_floor_to_pull():
     assert summary["negative_lambda_h_count"] == 0
     assert summary["negative_lambda_h_time"] == 0.0
     assert summary["negative_lambda_h_intervals"] == []
+    assert summary["negative_lambda_h_span"] is None
     assert summary["min_lambda_h_t"] < 1.0
     assert summary["min_lambda_h"] == pytest.approx(fine.signals["lambda_h"].min(), rel=0.01)
     assert summary["min_lambda_h"] > 9.0
@@ -291,5 +297,6 @@ def test_inspect_prints_the_recorded_negative_intervals(tmp_path):
         assert inspect_main(path, as_json=True) == 0
     shown = json.loads(buf.getvalue())["summary"]
     for key in ("negative_lambda_h_count", "negative_lambda_h_time",
-                "negative_lambda_h_intervals", "min_lambda_h", "min_lambda_h_t"):
+                "negative_lambda_h_intervals", "negative_lambda_h_span", "min_lambda_h",
+                "min_lambda_h_t"):
         np.testing.assert_allclose(shown[key], run[key], rtol=1e-12, err_msg=key)
