@@ -547,9 +547,16 @@ def test_the_force_relation_check_does_not_compute_with_the_force_blocks_code(
     res = T.force_relation(run, s)
     assert res.holds, str(res)
     assert res.measured["max_abs_v"] > 1.0
-    fn = model_for(s).fn
+    model = model_for(s)
+    fn = model.fn
     monkeypatch.setattr(fn, "force", mutants.with_wrong_M1(fn.force, lambda M1: 7.0 * np.eye(4)))
     monkeypatch.setattr(force_block, "z_m1", mutants.unweighted_z_m1)
+    # and the objects the force block's compiled kernel calls
+    from posforce.blocks.kernels import kernels
+
+    monkeypatch.setattr(model.jit, "force_into", mutants.into_with_wrong_M1(
+        model.jit.force_into, lambda M1: 7.0 * np.eye(4)))
+    monkeypatch.setattr(kernels(model), "z_m1", mutants.unweighted_z_m1)
     monkeypatch.setattr(force_block, "force_feedback", lambda *a: np.zeros(1))
     res2 = T.force_relation(run, s)
     assert res2.holds, str(res2)
