@@ -353,13 +353,15 @@ def cmd_snapshot(args) -> int:
 
 # ------------------------------------------------------------------ sweep
 def cmd_sweep(args) -> int:
-    from .studies.execution import run_sweep
+    from .studies.execution import resolve_workers, run_sweep
     from .studies.sweepfile import load_sweep
 
     sweep = load_sweep(args.file)  # ScenarioError (exit 2) before anything is created
     out = Path(args.out) if args.out else Path("logs") / "sweeps" / sweep.name
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"--workers {args.workers}: expected at least 1")
+    if args.workers is not None:
+        resolve_workers(args.workers, 1)  # UsageError (exit 2): below 1 or above the cap
+    if args.dry_run:
+        return _sweep_dry_run(sweep, args)
     outcome = run_sweep(sweep, out, scheduler=args.scheduler, workers=args.workers,
                         resume=args.resume, record=args.record)
     c = outcome.counts
@@ -376,6 +378,24 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def _sweep_dry_run(sweep, args) -> int:
+    from .studies.execution import dry_run
+
+    info = dry_run(sweep, workers=args.workers)
+    where = f"on {info['workers']} workers" if not args.scheduler else "on one worker"
+    estimate = info["estimate_s"] if not args.scheduler else info["compute_s"]
+    print(f"sweep {sweep.name}: {info['points']} points ({info['combinations']} grid "
+          f"combinations x {info['draws']} draws x {len(info['cases'])} cases), prepared "
+          f"in {info['prepare_s']:.2f} s")
+    print(f"structures ({len(info['structures'])}): "
+          + "; ".join(", ".join(s) for s in info["structures"][:20])
+          + (" ..." if len(info["structures"]) > 20 else ""))
+    print(f"compute: {info['per_point_s']:.3f} s a point (from {info['timed']} points run "
+          f"here: {', '.join(info['statuses'])}), {info['compute_s']:.0f} s in all, about "
+          f"{estimate:.0f} s {where}; nothing was run or written")
+    return 0
+
+
 def _sweep_figures(out: Path, sweep) -> None:
     from .studies.plots import sweep_figures
     from .studies.results import read_results
@@ -386,7 +406,7 @@ def _sweep_figures(out: Path, sweep) -> None:
 
 
 def cmd_sweep_report(args) -> int:
-    from .studies.results import read_results
+    from .studies.results import read_results, results_path
     from .studies.sweepfile import load_sweep
 
     out = Path(args.dir)
@@ -395,7 +415,7 @@ def cmd_sweep_report(args) -> int:
     sweep = load_sweep(out / "sweep.toml")
     table = read_results(out)
     counts = table.to_pandas()["status"].value_counts().to_dict()
-    print(f"sweep {sweep.name}: {table.num_rows} points in {out / 'results.parquet'}: "
+    print(f"sweep {sweep.name}: {table.num_rows} points in {results_path(out)}: "
           + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())))
     _sweep_figures(out, sweep)
     return 0
@@ -469,13 +489,17 @@ def build_parser():
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="a running Dask scheduler (default: a LocalCluster, one worker a core)")
     p.add_argument("--workers", type=int, metavar="N",
-                   help="LocalCluster worker processes (default: one per core)")
+                   help="LocalCluster worker processes (default: one per core; at most 4 a "
+                        "core)")
     p.add_argument("--resume", action="store_true", help="run only the points not yet in DIR")
     p.add_argument("--record", action="store_true", help="one .rrd per point in DIR/runs/")
     p.add_argument("--no-figures", action="store_true", help="do not draw the PNG figures")
+    p.add_argument("--dry-run", action="store_true",
+                   help="print the point count, the structures and an estimate of the "
+                        "compute time from a few points run here; run and write nothing")
     p.set_defaults(func=cmd_sweep)
 
-    p = sub.add_parser("sweep-report", help="redraw a sweep's figures from its Parquet file")
+    p = sub.add_parser("sweep-report", help="redraw a sweep's figures from its Parquet dataset")
     p.add_argument("dir", metavar="DIR")
     p.set_defaults(func=cmd_sweep_report)
 

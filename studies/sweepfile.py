@@ -9,6 +9,7 @@ A sweep file is TOML::
     seed = 0                     # seed of the random draws
     draws = 1                    # number of draws of the random axes
     steady_window = 6.283185307179586   # "steady" = the last window seconds [s]
+    batch_size = 0               # points a task (default 0: about a second of work each)
 
     [set]                        # fixed changes of the base scenario, for every point
     "simulation.horizon" = 20.0
@@ -20,11 +21,13 @@ A sweep file is TOML::
     "gains.Gamma" = {loguniform = [10, 1e4]}   # loguniform (low, high)
 
 The points are the product of the grid axes (in file order), the draws and the
-cases.  Draw ``i`` samples every random axis from one generator seeded by
-``seed``, so draw ``i`` is the same for every grid point (common random
-numbers) and the sweep is reproducible.  Every point's scenario is built (its
-text is a complete scenario file) and validated before anything runs; a bad
-value raises :class:`ScenarioError`, one line naming the axis.
+cases, at most :data:`MAX_POINTS`.  Draw ``i`` samples every random axis from one
+generator seeded by ``seed``, so draw ``i`` is the same for every grid point (common
+random numbers) and the sweep is reproducible.  A point is its index, its axis values
+and its seed (:class:`SweepPoints` makes it from the index); its scenario text is
+built where it runs.  Before anything runs the sweep is validated in O(structures),
+not O(points) (:func:`sweep_points`); a bad value raises :class:`ScenarioError`, one
+line naming the axis.
 """
 
 from __future__ import annotations
@@ -34,7 +37,9 @@ import hashlib
 import itertools
 import json
 import math
+import os
 import tomllib
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -52,7 +57,11 @@ from .measures import METRICS, OPTIONAL_METRICS, STANDARD_METRICS
 
 #: the keys of a sweep file
 SWEEP_KEYS: tuple[str, ...] = ("name", "description", "scenario", "cases", "metrics", "seed",
-                               "draws", "steady_window", "set", "axes")
+                               "draws", "steady_window", "batch_size", "set", "axes")
+#: the most points a sweep may have (grid combinations x draws x cases)
+MAX_POINTS = 10_000_000
+#: the largest ``batch_size`` a sweep file may give
+MAX_BATCH_SIZE = 100_000
 #: random draws: name -> number of arguments
 DISTRIBUTIONS: dict[str, str] = {
     "uniform": "[low, high]", "normal": "[mean, std]", "loguniform": "[low, high]",
@@ -88,9 +97,10 @@ class Axis:
 class Point:
     """One simulation of a sweep: a case of one scenario.
 
-    ``values`` maps each axis key to its value here; ``scenario_text`` is the
-    point's complete scenario file; ``point_id`` identifies the point across runs
-    (a hash of case, values, draw and seed).
+    ``values`` maps each axis key to its value here; ``point_id`` identifies the
+    point across runs (a hash of case, values, draw and seed); its scenario file is
+    the sweep's base with its values (:func:`point_scenario_text`), named
+    ``scenario_name``.
     """
 
     index: int
@@ -99,10 +109,8 @@ class Point:
     draw: int
     seed: int
     values: dict
-    scenario_text: str
+    scenario_name: str
     label: str
-    #: relative plant-controller mismatch sqrt(sum((plant_k / params_k - 1)^2))
-    plant_mismatch: float = 0.0
 
 
 @dataclass
@@ -122,6 +130,14 @@ class Sweep:
     axes: tuple[Axis, ...] = ()
     description: str = ""
     directory: Path | None = None
+    #: points a task; 0: chosen from the first points' wall time (about a second)
+    batch_size: int = 0
+
+    @property
+    def count(self) -> int:
+        """The number of points: grid combinations x draws x cases."""
+        return (math.prod(len(a.values) for a in self.grid_axes) * self.draws
+                * len(self.cases))
 
     @property
     def grid_axes(self) -> tuple[Axis, ...]:
@@ -256,9 +272,21 @@ def parse_sweep(text: str, source: str = "<string>", directory: Path | None = No
     if draws > 1 and not has_random:
         raise fail(f"draws = {draws}: no axis is a random draw (give draws only with "
                    "{uniform = [low, high]} or the like)")
-    return Sweep(name=name, source=source, text=text, scenario=scenario, cases=tuple(cases),
-                 metrics=tuple(metrics), seed=seed, draws=draws, steady_window=float(window),
-                 fixed=dict(fixed), axes=axes, description=description, directory=directory)
+    batch = data.get("batch_size", 0)
+    if (not isinstance(batch, int) or isinstance(batch, bool) or not
+            0 <= batch <= MAX_BATCH_SIZE):
+        raise fail(f"batch_size = {_fmt(batch)}: expected an integer from 1 to "
+                   f"{MAX_BATCH_SIZE} (0: about a second of work a task)")
+    sweep = Sweep(name=name, source=source, text=text, scenario=scenario, cases=tuple(cases),
+                  metrics=tuple(metrics), seed=seed, draws=draws, steady_window=float(window),
+                  fixed=dict(fixed), axes=axes, description=description, directory=directory,
+                  batch_size=batch)
+    if sweep.count > MAX_POINTS:  # before anything is drawn or built
+        grid = math.prod(len(a.values) for a in sweep.grid_axes)
+        head = f"draws = {draws}" if draws > 1 else "axes"
+        raise fail(f"{head}: {sweep.count} points ({grid} grid combinations x "
+                   f"{draws} draws x {len(cases)} cases), more than {MAX_POINTS} a sweep")
+    return sweep
 
 
 def packaged_sweep_text(name: str) -> tuple[str, str]:
@@ -331,19 +359,50 @@ def _base_text(sweep: Sweep) -> tuple[str, str]:
                                   f"{', '.join(PACKAGE_SCENARIOS)})") from None
 
 
-def _draw(axis: Axis, rng: np.random.Generator) -> float:
-    a, b = axis.arguments
-    if axis.distribution == "uniform":
-        return float(rng.uniform(a, b))
-    if axis.distribution == "normal":
-        return float(rng.normal(a, b))
-    return float(math.exp(rng.uniform(math.log(a), math.log(b))))
+#: the random draws: how each axis maps a uniform number u in [0, 1) (``rng.random``)
+_UNIFORM = ("uniform", "loguniform")
+
+
+def draw_table(sweep: Sweep) -> np.ndarray:
+    """The values of the random axes, one row per draw and one column per random axis.
+
+    Draw ``i`` takes, axis after axis in file order, one number of one generator
+    seeded by ``seed``.  Uniform and loguniform axes only (the usual case): one
+    vectorized ``rng.random((draws, axes))``, the same numbers as the scalar calls;
+    with a normal axis the numbers come one call at a time (0.5 us a number).
+    """
+    axes = sweep.random_axes
+    rng = np.random.default_rng(sweep.seed)
+    if not axes:
+        return np.zeros((sweep.draws, 0))
+    if all(a.distribution in _UNIFORM for a in axes):
+        u = rng.random((sweep.draws, len(axes)))
+        out = np.empty_like(u)
+        for j, axis in enumerate(axes):
+            a, b = axis.arguments
+            if axis.distribution == "uniform":
+                out[:, j] = a + (b - a) * u[:, j]
+            else:
+                la, lb = math.log(a), math.log(b)
+                out[:, j] = np.exp(la + (lb - la) * u[:, j])
+        return out
+    out = np.empty((sweep.draws, len(axes)))
+    for i in range(sweep.draws):
+        for j, axis in enumerate(axes):
+            a, b = axis.arguments
+            if axis.distribution == "uniform":
+                out[i, j] = rng.uniform(a, b)
+            elif axis.distribution == "normal":
+                out[i, j] = rng.normal(a, b)
+            else:
+                out[i, j] = math.exp(rng.uniform(math.log(a), math.log(b)))
+    return out
 
 
 def draws(sweep: Sweep) -> list[dict]:
     """The values of the random axes for each draw (empty dicts without random axes)."""
-    rng = np.random.default_rng(sweep.seed)
-    return [{a.key: _draw(a, rng) for a in sweep.random_axes} for _ in range(sweep.draws)]
+    keys = [a.key for a in sweep.random_axes]
+    return [dict(zip(keys, map(float, row), strict=True)) for row in draw_table(sweep)]
 
 
 def point_id(case: str, values: dict, draw: int, seed: int) -> str:
@@ -376,8 +435,173 @@ def _reason(message: str) -> str:
     return rest if sep and head.startswith("scenario ") else message
 
 
-def sweep_points(sweep: Sweep) -> list[Point]:
-    """Every point of the sweep, each scenario validated.
+def point_scenario_text(base: dict, point: Point) -> str:
+    """The complete scenario file of one point: the base (with ``[set]``) and its values."""
+    data = _apply(base, point.values)
+    data["name"] = point.scenario_name
+    return scenario_text(data)
+
+
+#: the keys that change what is derived, built and compiled for a point (with its case)
+STRUCTURE_KEYS: frozenset[str] = frozenset(
+    {f"constraint.{k}" for k in TABLES["constraint"]}
+    | {"adaptation.unknowns", "adaptation.projection", "loop.force_loop", "simulation.engine",
+       "simulation.method"})
+#: every combination of grid values is validated up to this many, else each pair of axes
+MAX_VALIDATED_COMBINATIONS = 2000
+#: the driver's memory per point [bytes]: its drawn values (8 a random axis, per draw),
+#: its place in the done mask and in the list of points to run, its row on the way to
+#: the results (a part file holds at most ``results.PART_ROWS`` of them)
+BYTES_PER_POINT = 24
+
+
+def available_memory() -> int | None:
+    """The memory this machine has available now [bytes] (None where the OS does not say)."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def driver_bytes(sweep: Sweep) -> int:
+    """What the driver holds for the sweep's points [bytes] (see :data:`BYTES_PER_POINT`)."""
+    return (sweep.count * BYTES_PER_POINT
+            + 8 * sweep.draws * len(sweep.random_axes) * 2)  # the draws and their scratch
+
+
+def check_memory(sweep: Sweep, available: int | None = None) -> None:
+    """Refuse a sweep whose points would take more than half of the available memory.
+
+    Raises
+    ------
+    ScenarioError
+        one line naming the point count and the memory.
+    """
+    need = driver_bytes(sweep)
+    have = available_memory() if available is None else available
+    if have is not None and need > have // 2:
+        raise _Fail(sweep.source)(
+            f"draws = {sweep.draws}: {sweep.count} points need {need / 2**20:.0f} MiB on the "
+            f"driver, more than half of the {have / 2**20:.0f} MiB available")
+
+
+class SweepPoints(Sequence):
+    """The points of a sweep, made on demand from their index (O(1) memory a point).
+
+    Point ``i`` of ``len(grid combinations) x draws x cases``: ``i = (g * draws + d) *
+    cases + c``; its values are grid combination ``g`` (mixed radix over the grid
+    axes, in file order) and row ``d`` of :attr:`drawn`.  The base scenario (with
+    ``[set]``) is :attr:`base`; a point's scenario text is built where it runs
+    (:func:`point_scenario_text`).
+    """
+
+    def __init__(self, sweep: Sweep, base: dict, label: str, drawn: np.ndarray):
+        self.sweep = sweep
+        self.base = base
+        self.label = label
+        self.drawn = drawn
+        self._grid = [a.values for a in sweep.grid_axes]
+        self._grid_keys = [a.key for a in sweep.grid_axes]
+        self._random_keys = [a.key for a in sweep.random_axes]
+        self.combinations = math.prod(len(v) for v in self._grid)
+        self._n = self.combinations * sweep.draws * len(sweep.cases)
+
+    def __len__(self) -> int:
+        return self._n
+
+    def grid_values(self, g: int) -> dict:
+        """The grid axes' values of grid combination ``g`` (the last axis fastest)."""
+        out = {}
+        for key, values in zip(reversed(self._grid_keys), reversed(self._grid), strict=True):
+            g, r = divmod(g, len(values))
+            out[key] = values[r]
+        return {k: out[k] for k in self._grid_keys}
+
+    def locate(self, i: int) -> tuple[int, int, int]:
+        """(grid combination, draw, case index) of point ``i``."""
+        rest, c = divmod(int(i), len(self.sweep.cases))
+        g, d = divmod(rest, self.sweep.draws)
+        return g, d, c
+
+    def values(self, i: int) -> dict:
+        g, d, _ = self.locate(i)
+        random = dict(zip(self._random_keys, map(float, self.drawn[d]), strict=True))
+        return {**self.grid_values(g), **random}
+
+    def __getitem__(self, i):  # noqa: ANN001 - an int, or a slice as Sequence's
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(self._n))]
+        i = int(i)
+        if i < 0:
+            i += self._n
+        if not 0 <= i < self._n:
+            raise IndexError(i)
+        g, d, c = self.locate(i)
+        values = self.values(i)
+        case = self.sweep.cases[c]
+        names = ", ".join(f"{k} = {_fmt(v)}" for k, v in values.items())
+        return Point(index=i, point_id=point_id(case, values, d, self.sweep.seed), case=case,
+                     draw=d, seed=self.sweep.seed, values=values,
+                     scenario_name=f"{self.sweep.name}-{i // len(self.sweep.cases):04d}",
+                     label=f"{self.sweep.name} point ({names})")
+
+    def __iter__(self):
+        return (self[i] for i in range(self._n))
+
+    def scenario_text(self, point: Point) -> str:
+        """The point's complete scenario file."""
+        return point_scenario_text(self.base, point)
+
+    def structures(self) -> list[tuple]:
+        """The distinct structures of the sweep: (case, the structure keys' grid values)."""
+        keys = [k for k in self._grid_keys if k in STRUCTURE_KEYS]
+        grids = [a.values for a in self.sweep.grid_axes if a.key in STRUCTURE_KEYS]
+        out = []
+        for case in self.sweep.cases:
+            for combo in itertools.product(*grids):
+                out.append((case, *(f"{k} = {_fmt(v)}" for k, v in zip(keys, combo,
+                                                                       strict=True))))
+        return out
+
+    def structure_of(self, point: Point) -> tuple:
+        """The structure (see :meth:`structures`) of one point."""
+        return (point.case, *(f"{k} = {_fmt(point.values[k])}" for k in self._grid_keys
+                              if k in STRUCTURE_KEYS))
+
+
+def _combinations_to_check(sweep: Sweep) -> Iterator[dict]:
+    """The grid combinations validated before anything runs: all of them up to
+    :data:`MAX_VALIDATED_COMBINATIONS`, else every pair of values of every two axes
+    (the others at their first value)."""
+    grid = sweep.grid_axes
+    if len(grid) < 2:
+        return
+    if math.prod(len(a.values) for a in grid) <= MAX_VALIDATED_COMBINATIONS:
+        for combo in itertools.product(*(a.values for a in grid)):
+            yield dict(zip((a.key for a in grid), combo, strict=True))
+        return
+    first = {a.key: a.values[0] for a in grid}
+    for a, b in itertools.combinations(grid, 2):
+        for va, vb in itertools.product(a.values, b.values):
+            yield {**first, a.key: va, b.key: vb}
+
+
+def sweep_points(sweep: Sweep) -> SweepPoints:
+    """The sweep's points, validated in O(structures), not O(points).
+
+    Checked before anything runs: the base scenario with ``[set]`` (with the
+    constraint's reachability), each value of each grid axis alone, the grid
+    combinations (see :func:`_combinations_to_check`) and, for each random axis, its
+    smallest and its largest draw (a draw outside a valid range is reported with its
+    draw, point and seed).  A point made invalid otherwise (a combination of drawn
+    values) fails on its own, as a row with the reason.
 
     Raises
     ------
@@ -385,6 +609,7 @@ def sweep_points(sweep: Sweep) -> list[Point]:
         one line naming the axis (and value) that makes a scenario invalid.
     """
     fail = _Fail(sweep.source)
+    check_memory(sweep)
     text, label = _base_text(sweep)
     try:
         base = tomllib.loads(text)
@@ -392,50 +617,49 @@ def sweep_points(sweep: Sweep) -> list[Point]:
         raise fail(f"scenario = {_fmt(sweep.scenario)}: TOML syntax error in {label}: "
                    f"{exc}") from None
     base = _apply(base, sweep.fixed)
+    seen: set[str] = set()
+
+    def check(changes: dict, what: str) -> None:
+        try:
+            data_text = scenario_text(_apply(base, changes))
+        except TypeError as exc:
+            raise fail(f"{what}: {exc}") from None
+        if data_text in seen:
+            return
+        seen.add(data_text)
+        try:
+            parse_scenario(data_text, label)
+        except ScenarioError as exc:
+            raise fail(f"{what}: {_reason(str(exc))}") from None
+
     try:
-        parse_scenario(scenario_text(base), label)
+        base_text = scenario_text(base)
+        parse_scenario(base_text, label)
     except ScenarioError as exc:
         raise fail(f"[set] with scenario {label}: {_reason(str(exc))}") from None
     except TypeError as exc:
         raise fail(f"[set]: {exc}") from None
-    # each value of each axis alone, so that an error names its axis
-    drawn = draws(sweep)
-    for axis in sweep.axes:
-        values = axis.values if not axis.random else [d[axis.key] for d in drawn]
-        for i, value in enumerate(values):
-            what = (f"axis {axis.key} = {_fmt(value)}" if not axis.random
-                    else f"axis {axis.key} (draw {i}) = {_fmt(value)}")
-            try:
-                parse_scenario(scenario_text(_apply(base, {axis.key: value})), label)
-            except ScenarioError as exc:
-                raise fail(f"{what}: {_reason(str(exc))}") from None
-            except TypeError as exc:
-                raise fail(f"{what}: {exc}") from None
-    # then every combination
-    points = []
-    grids = [a.values for a in sweep.grid_axes]
-    for combo in itertools.product(*grids):
-        grid_values = dict(zip((a.key for a in sweep.grid_axes), combo, strict=True))
-        for d, random_values in enumerate(drawn):
-            values = {**grid_values, **random_values}
-            data = _apply(base, values)
-            data["name"] = f"{sweep.name}-{len(points) // len(sweep.cases):04d}"
-            text_i = scenario_text(data)
-            names = ", ".join(f"{k} = {_fmt(v)}" for k, v in values.items())
-            label_i = f"{sweep.name} point ({names})"
-            try:
-                scenario = parse_scenario(text_i, label_i)
-            except ScenarioError as exc:
-                raise fail(f"axes {names}: {_reason(str(exc))}") from None
-            for case in sweep.cases:
-                points.append(Point(index=len(points),
-                                    point_id=point_id(case, values, d, sweep.seed),
-                                    case=case, draw=d, seed=sweep.seed, values=values,
-                                    scenario_text=text_i, label=label_i,
-                                    plant_mismatch=mismatch(scenario.params, scenario.plant)))
+    seen.add(base_text)
+    drawn = draw_table(sweep)
+    points = SweepPoints(sweep, base, label, drawn)
+    for axis in sweep.grid_axes:  # each value of each axis alone, so that an error names it
+        for value in axis.values:
+            check({axis.key: value}, f"axis {axis.key} = {_fmt(value)}")
+    for j, axis in enumerate(sweep.random_axes):
+        column = drawn[:, j]
+        for d in dict.fromkeys((int(np.argmin(column)), int(np.argmax(column)))):
+            value = float(column[d])
+            check({axis.key: value}, f"axis {axis.key} (draw {d}, point "
+                  f"{d * len(sweep.cases)}, seed {sweep.seed}) = {_fmt(value)}")
+    for combo in _combinations_to_check(sweep):
+        names = ", ".join(f"{k} = {_fmt(v)}" for k, v in combo.items())
+        check(combo, f"axes {names}")
     return points
 
 
-__all__ = ["Axis", "DISTRIBUTIONS", "OPTIONAL_METRICS", "PACKAGE_SWEEPS", "Point", "Sweep",
-           "draws", "load_sweep", "mismatch", "packaged_sweep_text", "parse_sweep", "point_id",
+__all__ = ["Axis", "BYTES_PER_POINT", "DISTRIBUTIONS", "MAX_POINTS",
+           "MAX_VALIDATED_COMBINATIONS", "OPTIONAL_METRICS", "PACKAGE_SWEEPS", "Point",
+           "STRUCTURE_KEYS", "Sweep", "SweepPoints", "available_memory", "check_memory",
+           "draw_table", "draws", "driver_bytes", "load_sweep", "mismatch",
+           "packaged_sweep_text", "parse_sweep", "point_id", "point_scenario_text",
            "scenario_text", "sweep_points"]

@@ -1,9 +1,12 @@
 """A sweep on a real LocalCluster of 2 worker processes: a killed worker, a crashed driver,
---resume and Ctrl-C.
+--resume, Ctrl-C (with --record), the worker cap, the scheduler's address and the
+output directory.
 
-The sweep: 6 points (3 K_f x 2 plant masses m2, nonadaptive, 2 s horizon; sampled at
-0.5 ms so that each point lasts long enough to be caught mid-sweep).  The CLI runs in
-its own session, so that the signals below reach it (and its workers) only.
+The sweep: 60 points (3 K_f x 20 plant masses m2, nonadaptive, 4 s horizon; sampled at
+0.5 ms so that the sweep lasts long enough to be caught mid-sweep: its rows reach the
+dataset about every second), two points a task.
+The CLI runs in its own session, so that the signals below reach it (and its workers)
+only.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ from __future__ import annotations
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -19,6 +23,8 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
+from posforce.cli import main
+
 SIX = """\
 name = "six"
 scenario = "paper"
@@ -26,15 +32,19 @@ cases = ["nonadaptive"]
 metrics = ["final_abs_e1", "peak_abs_e3", "steady_mean_e_lambda", "peak_abs_e_lambda",
            "peak_abs_torque", "rhs_evaluations", "wall_s"]
 
+batch_size = 2
+
 [set]
-"simulation.horizon" = 2.0
+"simulation.horizon" = 4.0
 "simulation.segments" = 4
 "simulation.output_dt" = 0.0005
 
 [axes]
 "gains.Kf" = [10.0, 100.0, 1000.0]
-"plant.m2" = [20.0, 24.0]
+"plant.m2" = [20.0, 20.5, 21.0, 21.5, 22.0, 22.5, 23.0, 23.5, 24.0, 24.5, 25.0, 25.5, 26.0, 26.5,
+              27.0, 27.5, 28.0, 28.5, 29.0, 29.5]
 """
+N = 60
 #: the columns that depend on where and when a point ran, not on the point
 CIRCUMSTANCES = {"wall_s", "worker", "sweep_run", "model_preloaded"}
 #: restore SIGINT's default disposition, then exec (a process started in the background
@@ -55,9 +65,9 @@ def _sweep(tmp: Path, *args: str) -> subprocess.Popen:
 
 
 def _rows(tmp: Path) -> int:
-    path = tmp / "out" / "results.parquet"
+    path = tmp / "out" / "results"
     try:
-        return pq.read_metadata(path).num_rows
+        return pq.read_table(path, columns=["point"]).num_rows
     except (OSError, ValueError):
         return -1
 
@@ -91,10 +101,9 @@ def _serial_rows(tmp: Path) -> dict[str, dict]:
     from posforce.studies.execution import options_for, run_serially
     from posforce.studies.sweepfile import load_sweep, sweep_points
 
-    sweep = load_sweep(tmp / "six.toml")
-    points = sweep_points(sweep)
-    rows = run_serially(points, options_for(sweep, ["b"]))
-    return {p.point_id: r for p, r in zip(points, rows, strict=True)}
+    points = sweep_points(load_sweep(tmp / "six.toml"))
+    rows = run_serially(points, options_for(points, ["b"]))
+    return {r["point_id"]: r for r in rows}
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
@@ -115,20 +124,20 @@ def test_a_killed_worker_and_a_crashed_driver_lose_no_point_and_resume_runs_only
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     print(f"worker killed at {rows_at_kill} rows, driver at {rows_at_crash}")
-    assert rows_at_crash < 6, "the sweep finished before the crash: nothing to resume"
-    before = pq.read_table(tmp_path / "out" / "results.parquet").to_pylist()
+    assert rows_at_crash < N, "the sweep finished before the crash: nothing to resume"
+    before = pq.read_table(tmp_path / "out" / "results").to_pylist()
     assert len(before) >= rows_at_crash  # every row on disk before the crash is readable
 
     resumed = _sweep(tmp_path, "--resume")
     out, err = resumed.communicate(timeout=GUARD)
     assert resumed.returncode == 0, err
-    missing = 6 - len(before)
-    assert f"6 points ({missing} run now on 2 workers, {len(before)} already done)" in out
+    missing = N - len(before)
+    assert f"{N} points ({missing} run now on 2 workers, {len(before)} already done)" in out
 
-    rows = pq.read_table(tmp_path / "out" / "results.parquet").to_pylist()
+    rows = pq.read_table(tmp_path / "out" / "results").to_pylist()
     ids = [r["point_id"] for r in rows]
-    assert len(rows) == 6 and len(set(ids)) == 6  # every point, exactly once
-    assert sorted(r["point"] for r in rows) == list(range(6))
+    assert len(rows) == N and len(set(ids)) == N  # every point, exactly once
+    assert sorted(r["point"] for r in rows) == list(range(N))
     assert all(r["status"] == "completed" for r in rows), [r["reason"] for r in rows]
     assert all(r["model_preloaded"] for r in rows)  # the model was loaded per worker
     kept = {r["point_id"]: r for r in before}
@@ -153,23 +162,163 @@ def test_a_killed_worker_and_a_crashed_driver_lose_no_point_and_resume_runs_only
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
-def test_sigint_stops_a_sweep_with_exit_130_one_line_and_the_finished_rows_readable(
+def test_sigint_stops_a_sweep_with_exit_130_one_line_the_rows_readable_and_recordings_agreeing(
         tmp_path):
+    """Ctrl-C mid-sweep with --record: exit 130, one line; the dataset, read by pyarrow,
+    pandas and Dask while the sweep runs and after, holds every point once; a recording
+    exists exactly for each stored row (before: the workers finished recordings of points
+    the driver had left without storing); no worker is left; and the sweep's own cluster
+    starts no dashboard on port 8787 (before: "Port 8787 is already in use" when another
+    Dask ran on the machine; the port is taken here)."""
+    import dask.dataframe as dd
+    import pandas as pd
+
     (tmp_path / "six.toml").write_text(SIX)
-    proc = _sweep(tmp_path)
+    taken = socket.socket()
     try:
-        seen = _wait_rows(proc, tmp_path, 1)
-        proc.send_signal(signal.SIGINT)
+        taken.bind(("0.0.0.0", 8787))
+        taken.listen()
+    except OSError:
+        pass  # in use already: the case itself
+    try:
+        proc = _sweep(tmp_path, "--record")
+        try:
+            seen = _wait_rows(proc, tmp_path, 1)
+            workers = _worker_pids(proc.pid)
+            dataset = tmp_path / "out" / "results"
+            while_running = [pq.read_table(dataset).num_rows, len(pd.read_parquet(dataset)),
+                             len(dd.read_parquet(str(dataset)).compute())]
+            proc.send_signal(signal.SIGINT)
+            out, err = proc.communicate(timeout=GUARD)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+    finally:
+        taken.close()
+    assert proc.returncode == 130, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("posforce sweep: interrupted: "), err
+    assert "Traceback" not in err and "8787" not in err
+    assert all(n >= seen for n in while_running)
+    table = pq.read_table(tmp_path / "out" / "results").to_pylist()
+    assert len(table) >= seen
+    assert len({r["point_id"] for r in table}) == len(table)
+    assert all(r["status"] == "completed" for r in table)
+    assert f"{len(table)} of {N} points" in lines[0]
+    assert workers and not [w for w in workers if _alive(w)]
+    time.sleep(1.0)  # a worker that outlived the driver would write now
+    runs = tmp_path / "out" / "runs"
+    assert sorted(p.name for p in runs.iterdir()) == sorted(
+        Path(r["recording"]).name for r in table)
+    assert all(Path(r["recording"]).stat().st_size > 1000 for r in table)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+def test_ctrl_c_while_the_workers_start_leaves_no_worker_and_prints_one_line(tmp_path):
+    """Before: --workers 1000 spawned workers without a cap, and a Ctrl-C then left
+    children alive and printed 32 tracebacks.  Now --workers is capped (4 a core) and a
+    Ctrl-C while the workers start, sent to the whole process group as a terminal does,
+    is held until the cluster exists and then closes it."""
+    (tmp_path / "six.toml").write_text(SIX)
+    assert main_exit(["sweep", str(tmp_path / "six.toml"), "--workers", "1000"]) == 2
+    proc = _sweep(tmp_path)  # --workers 2
+    deadline = time.monotonic() + GUARD
+    try:
+        while not (workers := _worker_pids(proc.pid)):
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+            time.sleep(0.005)
+        os.killpg(proc.pid, signal.SIGINT)  # the terminal's Ctrl-C: driver and workers
         out, err = proc.communicate(timeout=GUARD)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130, err
     lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("posforce sweep: interrupted: "), err
-    assert "Traceback" not in err
-    table = pq.read_table(tmp_path / "out" / "results.parquet").to_pylist()
-    assert len(table) >= seen
-    assert len({r["point_id"] for r in table}) == len(table)
-    assert all(r["status"] == "completed" for r in table)
-    assert f"{len(table)} of 6 points" in lines[0]
+    assert len(lines) == 1 and lines[0].startswith("posforce sweep: interrupted"), err
+    assert not [w for w in workers if _alive(w)]
+
+
+def main_exit(argv: list[str]) -> int:
+    """The CLI in a process of its own, its exit status (stderr must be one line)."""
+    done = subprocess.run([sys.executable, "-m", "posforce", *argv], capture_output=True,
+                          text=True, timeout=GUARD)
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
+    return done.returncode
+
+
+@pytest.mark.parametrize(("address", "code", "pattern"), [
+    ("not a url", 2, "error: --scheduler 'not a url': not a scheduler address"),
+    ("tcp://127.0.0.1:9", 1, "--scheduler tcp://127.0.0.1:9: cannot connect"),
+])
+def test_a_bad_or_unreachable_scheduler_is_one_line_and_leaves_nothing(tmp_path, capsys,
+                                                                       address, code, pattern):
+    """Before: a ValueError traceback for a malformed address; an unreachable one exited 2
+    (bad input, although the input is fine) and left an empty results file and
+    sweep.toml behind.  Now: bad input (exit 2) or a service failure (exit 1), nothing
+    made."""
+    (tmp_path / "six.toml").write_text(SIX)
+    out = tmp_path / "out"
+    assert main(["sweep", str(tmp_path / "six.toml"), "--out", str(out),
+                 "--scheduler", address]) == code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and pattern in err[0], err
+    assert not out.exists()
+
+
+def test_a_read_only_out_is_one_line_exit_2_and_nothing_runs(tmp_path, capsys):
+    """Before: an OSError traceback.  (As root a mode does not stop a write: /proc, where
+    nothing can be made, stands in for the read-only directory.)"""
+    (tmp_path / "six.toml").write_text(SIX)
+    if os.geteuid() == 0:
+        out = Path("/proc/posforce-sweep")
+    else:
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o555)
+        out = ro / "out"
+    assert main(["sweep", str(tmp_path / "six.toml"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"posforce sweep: error: --out {out}: "), err
+    assert not out.exists()
+
+
+def test_batches_of_different_sizes_give_the_same_rows_as_the_serial_loop(tmp_path):
+    """The rows do not depend on how the points were batched (one point a task, four, all
+    sixty) or on the driver: they equal the serial loop's, column for column."""
+    import distributed
+
+    from posforce.studies.execution import run_sweep
+    from posforce.studies.sweepfile import load_sweep
+
+    (tmp_path / "six.toml").write_text(SIX.replace('"simulation.output_dt" = 0.0005',
+                                                   '"simulation.output_dt" = 0.01'))
+    sweep = load_sweep(tmp_path / "six.toml")
+    serial = _serial_rows(tmp_path)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  dashboard_address="127.0.0.1:0",
+                                  scheduler_kwargs={"dashboard": False}) as cluster:
+        for size in (1, 7, 60):
+            outcome = run_sweep(sweep, tmp_path / f"b{size}", scheduler=cluster.scheduler_address,
+                                batch_size=size, progress=False)
+            assert outcome.tasks == -(-N // size)
+            rows = pq.read_table(tmp_path / f"b{size}" / "results").to_pylist()
+            assert sorted(r["point"] for r in rows) == list(range(N))
+            for row in rows:
+                reference = serial[row["point_id"]]
+                assert set(row) <= set(reference) | {"plant_mismatch"} | CIRCUMSTANCES
+                for key, value in reference.items():
+                    if key in CIRCUMSTANCES or key not in row:
+                        continue
+                    if isinstance(value, float) and math.isnan(value):
+                        assert math.isnan(row[key]), key
+                    else:
+                        assert row[key] == value, (size, key, row["point"])

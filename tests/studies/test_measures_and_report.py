@@ -1,4 +1,4 @@
-"""The metrics of a point, and ``posforce sweep-report`` redrawing from the Parquet file."""
+"""The metrics of a point, and ``posforce sweep-report`` redrawing from the Parquet dataset."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from posforce.cli import main
 from posforce.simulation.metrics import summarize
 from posforce.simulation.runner import simulate
 from posforce.simulation.scenario import parse_scenario
-from posforce.studies.execution import options_for, prepare, run_serially
+from posforce.studies.execution import create_output, options_for, prepare, run_serially
 from posforce.studies.measures import (
     DENSE_PEAKS,
     DensePeakMissing,
@@ -97,14 +97,12 @@ metrics = ["peak_abs_e3", "final_a_hat", "a_hat_settle_time", "rhs_evaluations"]
 def test_sweep_report_redraws_the_figures_from_the_parquet_file(tmp_path, capsys):
     sweep = parse_sweep(SMALL, "small.toml")
     points, store, unknowns = prepare(sweep, tmp_path, resume=False)
-    for point, row in zip(points, run_serially(points, options_for(sweep, unknowns)),
-                          strict=True):
-        row.update(point=point.index, point_id=point.point_id, case=point.case, draw=0,
-                   seed=0, sweep_run="test", plant_mismatch=0.0,
-                   **{"gains.Kf": point.values["gains.Kf"]})
+    create_output(tmp_path, sweep, store)
+    for row in run_serially(points, options_for(points, unknowns)):
         assert store.add(row)
         assert not store.add(row)  # never a point twice
-    table = pq.read_table(tmp_path / "results.parquet").to_pandas()
+    store.flush()
+    table = pq.read_table(tmp_path / "results").to_pandas()
     assert len(table) == 4 and set(table["status"]) == {"completed"}
     adaptive = table[table["case"] == "adaptive"]
     assert np.all(np.isfinite(adaptive["final_b_hat"]))

@@ -7,9 +7,13 @@ import pytest
 from posforce.cli import main
 from posforce.errors import ScenarioError
 from posforce.simulation.scenario import parse_scenario
+from posforce.studies import sweepfile
 from posforce.studies.sweepfile import (
+    MAX_POINTS,
     PACKAGE_SWEEPS,
+    draws,
     load_sweep,
+    mismatch,
     parse_sweep,
     sweep_points,
 )
@@ -43,13 +47,14 @@ def test_grids_draws_and_cases_make_the_product_of_points():
 
 
 def test_a_point_s_scenario_text_is_the_base_with_the_point_s_values():
-    point = sweep_points(parse_sweep(GRID, "g.toml"))[5]
-    scenario = parse_scenario(point.scenario_text, "point")
+    points = sweep_points(parse_sweep(GRID, "g.toml"))
+    point = points[5]
+    scenario = parse_scenario(points.scenario_text(point), "point")
     assert scenario.horizon == 2.0
     assert scenario.gains.Kf[0, 0] == point.values["gains.Kf"]
     assert scenario.plant == {"m2": point.values["plant.m2"], "Ic": point.values["plant.Ic"]}
     assert scenario.params["m2"] == 20.0  # the controllers keep the paper's model
-    assert point.plant_mismatch == pytest.approx(
+    assert mismatch(scenario.params, scenario.plant) == pytest.approx(
         ((point.values["plant.m2"] / 20 - 1) ** 2 + (point.values["plant.Ic"] / 3 - 1) ** 2)
         ** 0.5)
 
@@ -66,7 +71,8 @@ def test_the_same_seed_gives_the_same_points_and_another_seed_others():
 BAD = [
     ('"gains.Kf" = [10, -1]', r"axis gains.Kf = -1: \[gains\] Kf = -1: not positive"),
     ('"plant.m2" = [20, 0]', r"axis plant.m2 = 0: \[plant\] m2 = 0: must be positive"),
-    ('"plant.m2" = {normal = [1.0, 5.0]}', r"axis plant.m2 \(draw \d+\) = -[\d.]+: \[plant\] m2"),
+    ('"plant.m2" = {normal = [1.0, 5.0]}',
+     r"axis plant.m2 \(draw \d+, point \d+, seed 0\) = -[\d.]+: \[plant\] m2"),
     ('"gains.Kx" = [1]', r"axis gains.Kx: unknown key \[gains\] Kx"),
     ('"plant.m2" = {triangular = [1, 2]}', r"axis plant.m2 = .*: expected one of"),
     ('"plant.m2" = {uniform = [3, 2]}', r"axis plant.m2 = .*: need low < high"),
@@ -110,8 +116,7 @@ def test_a_bad_sweep_file_exits_2_with_one_line_and_creates_nothing(tmp_path, ca
 def test_an_existing_results_file_needs_resume(tmp_path, capsys):
     path = tmp_path / "s.toml"
     path.write_text('[set]\n"simulation.horizon" = 0.5\n[axes]\n"gains.Kf" = [10]\n')
-    (tmp_path / "out").mkdir()
-    (tmp_path / "out" / "results.parquet").write_bytes(b"")
+    (tmp_path / "out" / "results").mkdir(parents=True)
     assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
     assert "--resume" in capsys.readouterr().err
 
@@ -121,3 +126,80 @@ def test_the_shipped_studies_are_valid_sweeps(name):
     sweep = load_sweep(name)
     points = sweep_points(sweep)
     assert sweep.name == name and len(points) >= 9
+
+
+def test_the_points_are_the_same_as_one_scalar_draw_after_another():
+    """The vectorized draws are the numbers the scalar generator gives, draw after draw
+    and axis after axis (the shipped studies' points, and their ids, are unchanged)."""
+    import math
+
+    import numpy as np
+
+    text = ('seed = 3\ndraws = 50\n[axes]\n"plant.m2" = {uniform = [16.0, 24.0]}\n'
+            '"gains.Gamma" = {loguniform = [10.0, 1e4]}\n')
+    sweep = parse_sweep(text, "u.toml")
+    rng = np.random.default_rng(3)
+    for row in draws(sweep):
+        assert row["plant.m2"] == float(rng.uniform(16.0, 24.0))
+        assert row["gains.Gamma"] == pytest.approx(
+            math.exp(rng.uniform(math.log(10.0), math.log(1e4))), rel=1e-15)
+
+
+def test_a_billion_draws_are_refused_before_anything_is_drawn(monkeypatch):
+    """Before: the driver built every point's scenario text and grew by 100 MB/s until the
+    kernel killed it.  Now the point count is checked when the file is read."""
+    called = []
+    monkeypatch.setattr(sweepfile, "draw_table", lambda sweep: called.append(1))
+    text = 'draws = 1000000000\n[axes]\n"plant.m2" = {uniform = [16.0, 24.0]}\n'
+    with pytest.raises(ScenarioError, match=rf"draws = 1000000000: 1000000000 points .* "
+                                            rf"more than {MAX_POINTS}"):
+        parse_sweep(text, "big.toml")
+    assert not called
+
+
+def test_a_sweep_beyond_the_driver_s_memory_is_refused_before_anything_is_drawn(monkeypatch):
+    text = 'draws = 1000000\n[axes]\n"plant.m2" = {uniform = [16.0, 24.0]}\n'
+    sweep = parse_sweep(text, "mem.toml")
+    monkeypatch.setattr(sweepfile, "available_memory", lambda: 10 * 2**20)  # 10 MiB left
+    monkeypatch.setattr(sweepfile, "draw_table", lambda sweep: pytest.fail("drawn"))
+    with pytest.raises(ScenarioError, match=r"draws = 1000000: 1000000 points need \d+ MiB on "
+                                            r"the driver, more than half of the 10 MiB"):
+        sweep_points(sweep)
+
+
+def test_a_big_cli_sweep_exits_2_in_one_line_and_creates_nothing(tmp_path, capsys):
+    path = tmp_path / "big.toml"
+    path.write_text('draws = 1000000000\n[axes]\n"plant.m2" = {uniform = [16.0, 24.0]}\n')
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "1000000000 points" in err[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_prepare_validates_each_structure_once_whatever_the_draws(monkeypatch):
+    """Before: every point's scenario was built as text and parsed (4.5 ms a point: 44.7 s
+    for 10 000 draws).  Now the validations do not grow with the draws, and a sweep over a
+    structure axis (the force loop: two diagrams) validates each structure once."""
+    calls = []
+    real = sweepfile.parse_scenario
+
+    def counting(text, name="<string>", check_constraint=True):
+        calls.append(text)
+        return real(text, name, check_constraint=check_constraint)
+
+    monkeypatch.setattr(sweepfile, "parse_scenario", counting)
+    template = ('cases = ["nonadaptive", "adaptive"]\ndraws = {n}\n[axes]\n'
+                '"loop.force_loop" = ["exact", "sensor"]\n'
+                '"plant.m2" = {{uniform = [16.0, 24.0]}}\n')
+    counts = {}
+    for n in (5, 20000):
+        calls.clear()
+        points = sweep_points(parse_sweep(template.format(n=n), "s.toml"))
+        assert len(points) == 2 * n * 2
+        counts[n] = len(calls)
+        assert len(set(calls)) == len(calls)  # no scenario validated twice
+        assert sum('force_loop = "sensor"' in c for c in calls) == 1
+    assert counts[5] == counts[20000] <= 5
+    assert sorted(points.structures()) == sorted(
+        (case, f'loop.force_loop = "{loop}"') for case in ("nonadaptive", "adaptive")
+        for loop in ("exact", "sensor"))
