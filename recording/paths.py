@@ -6,6 +6,7 @@ the claims of runs still going, taken under a lock of the directory, so that two
 into one ``--out`` never share a file.  A claim is a hidden file beside the output,
 ``.NAME.claim``, holding the process ids of the run and of its recording process; a
 claim whose processes are all gone (a run killed outright) is stale and taken over.
+The lock is ``flock`` on the directory's own descriptor (no lock file is left).
 The outputs are written under temporary names (:func:`partial_path` for a recording,
 the figures' own) and renamed when complete; the claim goes with the rename.
 """
@@ -56,6 +57,10 @@ def with_suffix(path: str | os.PathLike, suffix: str) -> Path:
     return path.with_name(f"{path.stem}{suffix}{path.suffix}")
 
 
+#: the highest suffix a run's outputs get (``stem-10000.rrd``)
+MAX_SUFFIX = 10_000
+
+
 def partial_path(path: str | os.PathLike) -> Path:
     """The temporary name a recording is written under until it is closed."""
     path = Path(path)
@@ -84,9 +89,9 @@ def claim_owners(path: str | os.PathLike) -> list[int]:
     """The live processes that hold a claim on ``path`` (empty: free, or a stale claim)."""
     try:
         pids = json.loads(claim_path(path).read_text() or "[]")
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):
         return []
-    except (OSError, ValueError):  # being written by its owner this instant: taken
+    except (OSError, ValueError):  # unreadable: taken (claims are written whole)
         return [-1]
     return [p for p in pids if isinstance(p, int) and p > 0 and _alive(p)]
 
@@ -99,7 +104,9 @@ def _directory_lock(directory: Path):
     except ImportError:  # no flock (Windows): the claims' O_EXCL creation still holds
         yield
         return
-    fd = os.open(directory / ".posforce.lock", os.O_RDWR | os.O_CREAT, 0o644)
+    # the directory itself (Linux and the BSDs lock a directory's descriptor): no
+    # lock file is left beside the outputs
+    fd = os.open(directory, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
     try:
         fcntl.flock(fd, fcntl.LOCK_EX)
         yield
@@ -144,7 +151,7 @@ def claim_outputs(paths, force: bool = False, pids: list[int] | None = None) -> 
     try:
         with _directory_lock(directory):
             k = 0
-            while True:
+            while k <= MAX_SUFFIX:
                 tag = "" if k == 0 else f"-{k}"
                 named = [with_suffix(p, tag) for p in paths]
                 held = next(((p, claim_owners(p)) for p in named if claim_owners(p)), None)
@@ -157,6 +164,9 @@ def claim_outputs(paths, force: bool = False, pids: list[int] | None = None) -> 
                 if force or (held is None and not any(p.exists() for p in named)):
                     break
                 k += 1
+            else:
+                raise UsageError(f"--out {directory}: no free name for this run's outputs "
+                                 f"up to the suffix -{MAX_SUFFIX} (clean the directory)")
             for p in named:
                 _write_claim(claim_path(p), pids)
     except OSError as exc:
@@ -181,14 +191,12 @@ def _write_claim(claim: Path, pids: list[int]) -> None:
 
 
 def remove_if_empty(directory: str | os.PathLike) -> bool:
-    """Remove ``directory`` if it holds nothing but the claims' lock and this process's
-    own claims (a run that made it and wrote nothing); whether it was removed."""
+    """Remove ``directory`` if it holds nothing but this process's own claims (a run
+    that made it and wrote nothing); whether it was removed."""
     directory = Path(directory)
     try:
         entries = list(directory.iterdir())
         for entry in entries:
-            if entry.name == ".posforce.lock":
-                continue
             if not entry.name.endswith(".claim"):
                 return False
             pids = json.loads(entry.read_text() or "[]")

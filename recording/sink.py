@@ -27,7 +27,8 @@ What a Ctrl-C or a killed run leaves:
 - the parent killed outright: the child reads the end of its stdin, closes every
   recording with all it was handed (no end-of-run data), and exits;
 - the child killed: the parent notices at its next message or at the end and says so
-  in one line (the run goes on; the command then exits 1).
+  in one line (the run goes on; the command then exits 1) and removes what the child
+  left half-written (``posforce simulate`` writes under temporary names).
 
 A recording is created on its first sample, as in-process: a command that stops
 before any sample (bad input, a Ctrl-C during the imports) kills the child, and no
@@ -112,7 +113,8 @@ class RecordingProcess:
     def _lost(self, exc: BaseException | None = None) -> None:
         code = self.proc.poll()
         why = f"exit status {code}" if code is not None else type(exc).__name__
-        self.error = f"the recording process ended early ({why}): the recordings hold what it wrote"
+        self.error = (f"the recording process ended early ({why}): no recording of this run "
+                      "is kept")
         self.notified = True
         self.notify(self.error)
 

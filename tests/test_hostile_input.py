@@ -163,7 +163,7 @@ def test_concurrent_runs_into_one_out_never_share_a_file(tmp_path):
         assert t.size == 101 and meta["extra"]["status"] == "completed", name
     # no temporary name or claim is left
     assert sorted(p.name for p in (tmp_path / "o").iterdir()) == [
-        ".posforce.lock", "nonadaptive-1.rrd", "nonadaptive-2.rrd", "nonadaptive.rrd"]
+        "nonadaptive-1.rrd", "nonadaptive-2.rrd", "nonadaptive.rrd"]
 
 
 # ------------------------------------------------------------------ snapshot
@@ -224,7 +224,7 @@ def test_a_killed_command_leaves_a_quiet_recording_process_and_a_readable_file(t
     assert "Traceback" not in stderr and "Error" not in stderr, stderr
     t, _, _ = read_recording(path)  # closed and renamed by the recording process
     assert t.size > 1
-    assert sorted(p.name for p in path.parent.iterdir()) == [".posforce.lock", "adaptive.rrd"]
+    assert sorted(p.name for p in path.parent.iterdir()) == ["adaptive.rrd"]
 
 
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="no /dev/full")
@@ -240,7 +240,7 @@ def test_a_full_disk_fails_the_command_in_one_line_and_leaves_nothing(tmp_path):
     line = _one_line(proc.stderr)
     assert line.startswith("posforce simulate: cannot write out/nonadaptive.rrd ("), line
     assert "recording" not in json.loads(proc.stdout)["nonadaptive"]  # none is named
-    assert sorted(p.name for p in out.iterdir()) == [".posforce.lock"]
+    assert sorted(p.name for p in out.iterdir()) == []
 
 
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="no /dev/full")
@@ -257,3 +257,45 @@ def test_a_figure_on_a_full_disk_is_one_line_and_no_file(tmp_path):
                     "(No space left on device)"), line
     assert not (out / "fig3_platform_errors.png").exists()
     assert not os.path.lexists(out / ".fig3_platform_errors.png.tmp")
+
+
+KILL_THE_SINK_MIDWAY = """
+import sys, time
+import posforce.recording.sink as sink
+from posforce import cli
+from posforce.recording.paths import partial_path
+
+logged = sink.RemoteRecorder.log_segment
+
+
+def log_then_kill(self, t, signals):
+    logged(self, t, signals)
+    if self.segments == 2:  # the file is being written: the recording process dies
+        deadline = time.monotonic() + 60
+        while not partial_path(self.path).exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        self.sink.proc.kill()
+        self.sink.proc.wait()
+
+
+sink.RemoteRecorder.log_segment = log_then_kill
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
+def test_a_recording_process_that_dies_midway_leaves_nothing_half_made(tmp_path):
+    (tmp_path / "s.toml").write_text("[simulation]\nhorizon = 1.0\nsegments = 4\n")
+    (tmp_path / "broken.py").write_text(KILL_THE_SINK_MIDWAY)
+    proc = subprocess.run(
+        [sys.executable, "broken.py", "simulate", "--scenario", "s.toml", "--out", "out",
+         "--no-figures", "--case", "nonadaptive", "--json"],
+        cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 1, proc.stderr
+    line = _one_line(proc.stderr)
+    assert line.startswith("posforce simulate: the recording process ended early ("), line
+    assert "no recording of this run is kept" in line
+    summary = json.loads(proc.stdout)["nonadaptive"]
+    assert summary["status"] == "completed" and "recording" not in summary
+    out = tmp_path / "out"
+    assert not out.exists() or sorted(p.name for p in out.iterdir()) == [], \
+        sorted(p.name for p in out.iterdir())
