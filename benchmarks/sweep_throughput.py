@@ -5,7 +5,7 @@ uniformly in [0.45, 0.55]) are run, in one invocation, first by a serial loop in
 this process (after one warm-up run) and then by ``posforce sweep``'s Dask
 execution on a LocalCluster of worker processes (one per core by default).
 Printed: the engine that ran, points per second of each, their ratio (target
->= 1.7 on 2 cores) and the per-task overhead of the Dask execution::
+>= 1.8 on 2 cores) and the per-task overhead of the Dask execution::
 
     overhead per point = (workers * compute time - sum of the points' own wall times) / N
 
@@ -55,10 +55,11 @@ def main() -> None:
     print(f"{len(points)} points: the adaptive case, {args.horizon:g} s each")
 
     t0 = time.perf_counter()
-    warm_up(points[0].scenario_text, points[0].label, ("adaptive",))
+    first = points[0]
+    warm_up(points.scenario_text(first), first.label, ("adaptive",))
     warm = time.perf_counter() - t0
     t0 = time.perf_counter()
-    serial_rows = run_serially(points, options_for(sweep, ["b"]))
+    serial_rows = run_serially(points, options_for(points, ["b"]))
     serial = time.perf_counter() - t0
     engines = sorted({r["engine"] for r in serial_rows})
 
@@ -78,8 +79,9 @@ def main() -> None:
           f"(warm-up {warm:.2f} s apart)")
     print(f"LocalCluster, {outcome.workers} workers  : {outcome.compute_s:8.2f} s  "
           f"{dask_rate:7.3f} points/s (with cluster start and warm-up: "
-          f"{outcome.wall_s:.2f} s)")
-    print(f"ratio                    : {dask_rate / serial_rate:8.2f}  (target >= 1.7 on 2 "
+          f"{outcome.wall_s:.2f} s; {outcome.tasks} tasks of up to {outcome.batch_size} "
+          "points)")
+    print(f"ratio                    : {dask_rate / serial_rate:8.2f}  (target >= 1.8 on 2 "
           "cores)")
     print(f"per-task overhead        : {1000 * overhead:8.1f} ms a point (target <= 20 ms)")
     print(f"points: {statuses}")

@@ -648,7 +648,12 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
         # a Ctrl-C held back while a LocalCluster starts is raised once client and cluster
         # are assigned (and so closed below)
         held = None if scheduler else spawning.enter_context(_workers_without_sigint())
-        client, cluster = _connect(scheduler, n_workers)
+        try:
+            client, cluster = _connect(scheduler, n_workers)
+        except Exception:
+            if held:  # a worker hit by the Ctrl-C in its first instant: the Ctrl-C it is
+                raise KeyboardInterrupt from None
+            raise
         _release(held)
         _quiet_logs()
         create_output(out, sweep, store)  # only once the cluster is there

@@ -213,6 +213,13 @@ def test_sigint_stops_a_sweep_with_exit_130_one_line_the_rows_readable_and_recor
     assert all(Path(r["recording"]).stat().st_size > 1000 for r in table)
 
 
+def _runs_python(pid: int) -> bool:
+    try:
+        return "python" in os.readlink(f"/proc/{pid}/exe")
+    except OSError:
+        return False
+
+
 def _alive(pid: int) -> bool:
     try:
         state = (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0]
@@ -232,7 +239,9 @@ def test_ctrl_c_while_the_workers_start_leaves_no_worker_and_prints_one_line(tmp
     proc = _sweep(tmp_path)  # --workers 2
     deadline = time.monotonic() + GUARD
     try:
-        while not (workers := _worker_pids(proc.pid)):
+        # a worker process that has started Python (it is spawned through a shell line
+        # that ignores SIGINT first) and is importing its modules
+        while not (workers := [w for w in _worker_pids(proc.pid) if _runs_python(w)]):
             assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
             time.sleep(0.005)
         os.killpg(proc.pid, signal.SIGINT)  # the terminal's Ctrl-C: driver and workers
@@ -322,3 +331,22 @@ def test_batches_of_different_sizes_give_the_same_rows_as_the_serial_loop(tmp_pa
                         assert math.isnan(row[key]), key
                     else:
                         assert row[key] == value, (size, key, row["point"])
+
+
+def test_the_progress_line_shows_points_done_rate_time_left_and_failures():
+    import io
+
+    from posforce.studies.execution import Progress
+
+    stream = io.StringIO()
+    bar = Progress("p", 100, stream=stream, enabled=True)
+    bar.update(10, 0, 2, force=True)
+    time.sleep(0.05)
+    bar.update(30, 1, 2, force=True)
+    bar.close()
+    last = stream.getvalue().split("\r")[-1]
+    assert "30/100 done" in last and "1 failed" in last and "2 running" in last
+    rate = float(last.split("done, ")[1].split("/s")[0])
+    assert 20 / 10 < rate < 20 / 0.05 + 1  # 20 points since the first line
+    assert " left" in last and "?" not in last
+    assert Progress("p", 5, stream=io.StringIO()).enabled is False  # not a terminal

@@ -203,3 +203,18 @@ def test_prepare_validates_each_structure_once_whatever_the_draws(monkeypatch):
     assert sorted(points.structures()) == sorted(
         (case, f'loop.force_loop = "{loop}"') for case in ("nonadaptive", "adaptive")
         for loop in ("exact", "sensor"))
+
+
+def test_dry_run_prints_the_points_structures_and_an_estimate_and_makes_nothing(tmp_path,
+                                                                                 capsys):
+    path = tmp_path / "d.toml"
+    path.write_text('draws = 100000\n[set]\n"simulation.horizon" = 0.2\n[axes]\n'
+                    '"loop.force_loop" = ["exact"]\n"plant.m2" = {uniform = [16.0, 24.0]}\n')
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out), "--dry-run", "--workers", "2"]) == 0
+    text = capsys.readouterr().out
+    assert "100000 points (1 grid combinations x 100000 draws x 1 cases)" in text
+    assert 'structures (1): nonadaptive, loop.force_loop = "exact"' in text
+    assert "from 3 points run here: completed, completed, completed" in text
+    assert "on 2 workers; nothing was run or written" in text
+    assert not out.exists()
