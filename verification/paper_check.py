@@ -429,24 +429,49 @@ def _nice_inverse(Rinv: sp.Matrix) -> sp.Matrix:
     return Rinv.adjugate().applyfunc(lambda x: sp.factor(sp.cancel(sp.expand(x / det))))
 
 
+def implied_basis(model, R_printed: sp.Matrix, ev: _Evaluator) -> sp.Matrix | None:
+    """The auxiliary velocities eta a printed R belongs to, solved from the print:
+    eta = R (dh/dq_m) q_m_dot on the no-slip constraints, i.e. R R_derived^-1 applied to
+    the model's own auxiliary velocities (here in the wheel rates).  None when that is no
+    basis with constant coefficients (R R_derived^-1 changes with the heading theta, or
+    is singular): then R is not the R of any fixed basis."""
+    change = R_printed * model.Rinv
+    turned = change.xreplace({robot.theta: robot.theta + sp.Rational(13, 10)})
+    if not all(ev.equivalent(a, b) for a, b in zip(change, turned, strict=True)):
+        return None
+    if ev.close(ev.vals(change.det()), 0 * ev.vals(change.det())):
+        return None
+    change = change.applyfunc(lambda x: sp.cancel(sp.trigsimp(sp.expand(x))))
+    return (change * sp.Matrix(model.spec.auxiliary)).applyfunc(sp.expand)
+
+
 def _R_rows(model, unicycle, printed: Mapping[str, sp.Expr], ev: _Evaluator) -> list[Row]:
-    """(46) entrywise against the derived R of G (45)'s basis, and against eta = (v, omega)."""
+    """(46) entrywise against the derived R of G (45)'s basis; where it differs, the
+    basis the printed R belongs to is solved for (:func:`implied_basis`) and compared
+    with the derived unicycle model's eta = (v, omega)."""
     basis = "eta = (r dphi_r/2, r dphi_l/2)"
-    text = ("R (46) belongs to the unicycle basis eta = (v, omega) (derived R of that basis: "
-            "{u}), while G (45) uses " + basis)
+    Rp = sp.Matrix(2, 2, lambda i, j: _to_lumped(printed[paper.entry_name("46", i, j)]))
+    implied = implied_basis(model, Rp, ev)
+    text = None
+    if implied is not None:
+        text = ("R (46) is the R of the auxiliary velocities eta = ("
+                + ", ".join(short(x) for x in implied) + ") (solved from the print: eta = "
+                "R (dh/dq_m) q_m_dot on the no-slip constraints), while G (45) uses " + basis)
+        unicycle_eta = (unicycle.R * model.Rinv * sp.Matrix(model.spec.auxiliary))
+        if all(ev.equivalent(a, b) for a, b in zip(implied, unicycle_eta, strict=True)):
+            text += "; that is the unicycle basis eta = (v, omega) of the derived unicycle model"
     rows = []
     nice = _nice_inverse(model.Rinv)
     for i in range(2):
         for j in range(2):
             name = paper.entry_name("46", i, j)
-            p = _to_lumped(printed[name])
+            p = Rp[i, j]
             dd = model.R[i, j]
             shown = short(nice[i, j]) if ev.equivalent(nice[i, j], dd) else display(dd)
             if ev.equivalent(p, dd):
                 rows.append(Row("46", name, short(p), shown, AGREES))
-            elif ev.equivalent(p, unicycle.R[i, j]):
-                rows.append(Row("46", name, short(p), shown, DIFFERS,
-                                text.format(u=display(unicycle.R[i, j]))))
+            elif text is not None:
+                rows.append(Row("46", name, short(p), shown, DIFFERS, text))
             else:
                 rows.append(Row("46", name, short(p), shown, DIFFERS,
                                 find_correction(p, dd, ev)))
@@ -1016,9 +1041,10 @@ def _mutate_kinematics(model, unicycle):
     """A -> 2 A + K, G -> 2 G + K, R -> 2 R + K (both bases), J_w -> 3 J_w + K with L its
     kernel basis: the constraints and the linearizing output."""
     Jw = 3 * model.Jw + _ones(*model.Jw.shape)
+    R = 2 * model.R + _ones(*model.R.shape)
     return (Mutated(model, A=2 * model.A + _ones(*model.A.shape),
-                    G=2 * model.G + _ones(*model.G.shape),
-                    R=2 * model.R + _ones(*model.R.shape), Jw=Jw, L=_tangent_basis(model, Jw)),
+                    G=2 * model.G + _ones(*model.G.shape), R=R, Rinv=R.inv(), Jw=Jw,
+                    L=_tangent_basis(model, Jw)),
             Mutated(unicycle, R=2 * unicycle.R + _ones(*unicycle.R.shape)))
 
 

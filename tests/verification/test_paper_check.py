@@ -169,6 +169,21 @@ def test_printed_R_belongs_to_the_unicycle_basis(row):
     assert det.derived == "-l/(2*e)"
 
 
+def test_the_basis_a_printed_R_belongs_to_is_solved_from_the_print(models):
+    # an R with its rows exchanged belongs to eta = (r dphi_l/2, r dphi_r/2): named by
+    # solving eta = R (dh/dq_m) q_m_dot, not by comparing with a hand-picked model
+    from posforce.verification.paper_check import _Evaluator, _R_rows
+
+    model, unicycle = models
+    swapped = {paper.entry_name("46", i, j): model.R[1 - i, j] for i in range(2)
+               for j in range(2)}
+    swapped["det R"] = paper.PRINTED["46"]["det R"]
+    rows = {r.entry: r for r in _R_rows(model, unicycle, swapped, _Evaluator())}
+    for name in ("R11", "R12", "R21", "R22"):
+        _differs(rows[name], "eta = (dphi_l*r/2, dphi_r*r/2)", "solved from the print")
+        assert "unicycle" not in rows[name].correction
+
+
 def test_printed_J_zeta_agrees(row):
     assert row("48", "J14").verdict == AGREES
     assert row("48", "J zeros").verdict == AGREES
