@@ -455,7 +455,8 @@ def test_a_huge_sample_count_is_printed_compactly():
 @pytest.mark.parametrize(("phi", "pattern"), [
     # had passed validation and hung in SymPy (an integer of ten billion digits)
     ("l1 + l2*sin(q2) + 0*10**10**10", r"the constant 10 \*\* 10 = 1e\+10 exceeds 1e\+06"),
-    ("l1 + l2*sin(q2) + 0*exp(exp(exp(10)))", r"exp\(exp\(10\)\) is beyond floating point"),
+    ("l1 + l2*sin(q2) + 0*exp(exp(exp(10)))",
+     r"the constant exp\(exp\(10\)\) is beyond floating point"),
     ("(l1 + l2*sin(q2))**100000", r"the exponent 100000 = 1e\+05 exceeds 16"),
     ("l1 + l2*sin(q2) + q1*(1/0)", r"1 / 0 divides by zero"),
     ("l1 + l2*sin(q2)" + " + 0*q1" * 200, r"1415 characters, more than the limit of 1000"),
