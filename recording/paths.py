@@ -101,8 +101,8 @@ def _directory_lock(directory: Path):
     """An exclusive lock of ``directory``'s claims (released by the kernel if we die)."""
     try:
         import fcntl
-    except ImportError:  # no flock (Windows): the claims' O_EXCL creation still holds
-        yield
+    except ImportError:  # no flock (Windows): the claims are written all the same, but
+        yield  # two runs claiming in the same instant may pick the same suffix
         return
     # the directory itself (Linux and the BSDs lock a directory's descriptor): no
     # lock file is left beside the outputs
