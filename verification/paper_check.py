@@ -12,10 +12,17 @@ the derivation and names it in text:
 (c) a missing or an extra term (the difference, expanded and trig-simplified on
     that small entry only, is a single monomial);
 (d) a sign flip of one additive term or of the whole entry;
-(e) for R (46): the matrix of the other auxiliary basis eta = (v, omega);
+(e) for R (46): the auxiliary basis the printed R belongs to, solved from the
+    print (:func:`implied_basis`);
 plus a missing factor in one term and, failing everything, a term-by-term
-account of the difference.  Each candidate is tested numerically, so the
-search is fast and never claims an agreement the numbers do not support.
+account of the difference.  Printed statements are corrected by single edits of
+their parsed sides (transposes, factors, exchanged symbols, terms of the statement
+they come from).  Each candidate is tested numerically, so the search is fast and
+never claims an agreement the numbers do not support.
+
+Which rows cannot fail because of the model is computed: the check runs once more
+on the mutated models of :data:`MUTANTS`, and a row whose verdict and correction do
+not move is ``model_independent`` (:func:`mark_model_independent`).
 
 ``run_paper_check()`` returns :class:`Row` records; ``format_table`` and
 ``summary`` render them.  The derivation is not edited here: where it is the
@@ -1253,6 +1260,7 @@ if __name__ == "__main__":  # pragma: no cover
 
 __all__ = ["AGREES", "DERIVED", "DIFFERS", "ENTRY", "MUTANTS", "STATEMENT", "Mutated", "Row",
            "compare", "counts", "correction_kinds", "display", "find_correction",
-           "format_table", "mark_model_independent", "run_paper_check", "search_statement",
+           "format_table", "implied_basis", "mark_model_independent", "run_paper_check",
+           "search_statement",
            "short", "simplify_small", "statement_holds", "statement_rows", "summary"]
 
