@@ -12,8 +12,10 @@ blocks run, default: the one generated for the model's inputs):
 force block computes, by the very functions its compiled kernel calls (the
 generated ``fn.force_into`` and :func:`posforce.blocks.force.z_m1`, read from the
 kernel module: :func:`force_kernel_callees`), and :func:`check_generated_matches_symbolic`
-compares every generated function with the symbolic matrices at random points,
-which carries the identities proven symbolically over to the code that runs.
+compares every generated function, and the compiled ``_into`` variants the blocks'
+kernels call, with the symbolic matrices at random points, which carries the
+identities proven symbolically over to the code that runs.  The identities that hold
+by construction of the derivation say so (:data:`BY_CONSTRUCTION`).
 
 Method: an identity is first attempted symbolically -- ``sp.expand`` of the
 residual, then, if needed, a trigonometric normal form (``expand_trig``, clear
