@@ -220,31 +220,6 @@ def test_the_engine_key_is_validated():
     assert paper_scenario().engine == "compiled"
 
 
-PROBE = textwrap.dedent("""
-    import json, sys
-    from dataclasses import replace
-    from posforce.simulation.scenario import paper_scenario
-    from posforce.simulation.runner import simulate
-    from posforce.simulation.engine import compiled_engine
-    from posforce.simulation.diagram import build_diagram
-    import numba
-    s = replace(paper_scenario(), horizon=0.05, segments=1)  # method auto, as a user's run
-    for case in ("nonadaptive", "adaptive"):
-        simulate(s, case, progress=False)
-    eng = compiled_engine(build_diagram(s, "adaptive"))
-    mods = [eng.module, sys.modules[eng.module.k0_plant_out.py_func.__module__]]
-    import posforce.blocks.position as pos, posforce.blocks.force as frc
-    mods += [pos, frc]
-    hits = misses = 0
-    for m in mods:
-        for v in vars(m).values():
-            if isinstance(v, numba.core.registry.CPUDispatcher):
-                hits += sum(v.stats.cache_hits.values())
-                misses += sum(v.stats.cache_misses.values())
-    print(json.dumps({"hits": hits, "misses": misses}))
-""")
-
-
 def test_peaks_do_not_grow_when_the_output_grid_is_ten_times_finer():
     s = replace(paper_scenario(), horizon=0.3, segments=1, output_dt=0.01)
     coarse = simulate(s, "adaptive", progress=False)
