@@ -34,6 +34,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 from pathlib import Path
 
 import casadi as ca
@@ -64,9 +65,13 @@ OPTIMIZE = {"rhs": ("-O2",), "outputs": ("-O2",), "monitored": ("-O2",), "jac_rh
 
 #: libraries loaded in this process, by their index file: (library, its Functions)
 _LOADED: dict[str, tuple[Path, dict]] = {}
-#: the CVODES integrators and mapped Functions built on a library in this process, by library
-_INTEGRATORS: dict[str, dict] = {}
-_MAPS: dict[str, dict] = {}
+#: the CVODES integrators and mapped Functions built on a library in this process, by
+#: library and thread: a casadi.Function called from Python evaluates in its one default
+#: memory, so two threads calling the same integrator at once (a sweep's threaded
+#: workers) corrupt each other's work arrays (a segmentation fault seen here); each thread
+#: builds its own
+_INTEGRATORS: dict[tuple[str, int], dict] = {}
+_MAPS: dict[tuple[str, int], dict] = {}
 
 
 class NoLaw(Exception):
@@ -357,7 +362,7 @@ class Engine:
     def _mapped(self, name: str, n: int) -> ca.Function:
         key = (name, n)
         if self.library is not None:  # shared by the engines of one library
-            self._map = _MAPS.setdefault(str(self.library), {})
+            self._map = _MAPS.setdefault((str(self.library), threading.get_ident()), {})
         if key not in self._map:
             self._map[key] = self.fn[name].map(n)
         return self._map[key]
@@ -393,7 +398,8 @@ class Engine:
         ``p = (theta, t0, H)``.  ``method``: "bdf" or "adams"."""
         key = (tau, method, rtol, atol, max_steps)
         if self.library is not None:  # shared by the engines of one library
-            self._integrators = _INTEGRATORS.setdefault(str(self.library), {})
+            self._integrators = _INTEGRATORS.setdefault(
+                (str(self.library), threading.get_ident()), {})
         if key in self._integrators:
             return self._integrators[key]
         opts = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_steps),
