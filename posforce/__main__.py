@@ -1,5 +1,6 @@
 """``python -m posforce``: the command-line interface."""
 
-from .cli import main
+from . import cli
 
-raise SystemExit(main())
+cli.PROGRAM = True
+raise SystemExit(cli.main())

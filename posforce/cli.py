@@ -534,9 +534,15 @@ def cmd_cache(args) -> int:
     return 0
 
 
+#: whether :func:`main` runs as the process's program (the console script, ``python -m
+#: posforce``), set by them: only then does a Ctrl-C leave SIGINT ignored for the exit
+PROGRAM = False
+
+
 def _ignore_sigint() -> None:
-    """After a Ctrl-C: ignore a second one while the process reports it and exits, and
-    make sure the exit status is 130.
+    """After a Ctrl-C: ignore a second one while the process reports it and exits (only
+    when :data:`PROGRAM`: a process that called :func:`main` as a function keeps its own
+    handler), and make sure the exit status is 130.
 
     CPython ends a process with SIGINT (status -2, not 130) when a KeyboardInterrupt
     once left code that an extension module ran through ``PyRun_*`` (some do, while
@@ -545,10 +551,11 @@ def _ignore_sigint() -> None:
     """
     import signal
 
-    try:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-    except ValueError:  # not the main thread
-        pass
+    if PROGRAM:  # a caller's process keeps its handler: main() called as a function
+        try:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        except ValueError:  # not the main thread
+            pass
     try:
         import ctypes
 
@@ -615,6 +622,8 @@ def console() -> None:
     """
     young, middle, _ = gc.get_threshold()
     gc.set_threshold(young, middle, 100)
+    global PROGRAM
+    PROGRAM = True
     code = main()
     gc.freeze()
     sys.exit(code)

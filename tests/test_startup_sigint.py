@@ -142,3 +142,20 @@ def test_the_guard_is_installed_once_and_keeps_the_loaders_working():
     guard_extension_imports()
     assert importlib.machinery.ExtensionFileLoader.exec_module is before
     assert hasattr(before, "__wrapped__")
+
+
+def test_main_called_as_a_function_leaves_the_callers_sigint_handler(monkeypatch, capsys):
+    # a Ctrl-C inside main() called in-process (a test, a notebook) is reported as one
+    # line, and the caller's SIGINT handler is not replaced by SIG_IGN
+    import signal
+
+    from posforce import cli
+
+    def interrupted(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "cmd_cache", interrupted)
+    before = signal.getsignal(signal.SIGINT)
+    assert cli.main(["cache"]) == 130
+    assert signal.getsignal(signal.SIGINT) is before
+    assert capsys.readouterr().err.strip() == "posforce cache: interrupted"
