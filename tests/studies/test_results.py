@@ -26,6 +26,12 @@ def _store(tmp_path, **kw) -> results.ResultStore:
 
 
 def test_a_ctrl_c_during_the_write_of_a_part_leaves_the_part_whole(tmp_path, monkeypatch):
+    # Python's own SIGINT handling, installed anew at the OS level: in the whole suite this
+    # test did not see its Ctrl-C in 3 of 4 runs (never alone or in partial runs, where
+    # Python's view of the handler was its default throughout): a library loaded by an
+    # earlier test can install an OS-level handler of its own, which Python's
+    # signal.getsignal does not show
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     store = _store(tmp_path)
     store.add(_row(0))
     store.flush()
