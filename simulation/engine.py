@@ -50,8 +50,10 @@ from .evaluate import CompiledDiagram
 #: the drawing points the tracer records (names of the model's ``drawing`` outputs)
 DRAWING = ("centre", "base", "hinge", "tip", "wheel_left", "wheel_right")
 #: the signals whose peaks (or extremes) the summary reports, by the name of the
-#: output that carries them (e_lambda is lambda_h - lambda_d, :func:`monitored`)
-MONITORED = ("e", "e_lambda", "phi", "u", "u_f", "a_hat")
+#: output that carries them (e_lambda is lambda_h - lambda_d, :func:`monitored`);
+#: lambda_h for its most negative value and its zero crossings (the negative-contact
+#: intervals)
+MONITORED = ("e", "e_lambda", "phi", "u", "u_f", "a_hat", "lambda_h")
 #: the Functions of the engine's library
 FUNCTIONS = ("rhs", "jac_rhs", "outputs", "monitor", "monitored")
 #: the C compiler's flags for every Function's file, and its optimization level: the
@@ -114,7 +116,8 @@ def monitored(y, idx: dict) -> dict:
         return ca.vertcat(*[y[int(i)] for i in idx[name]]) if name in idx else ca.SX(0, 1)
 
     return {"e": pick("e"), "e_lambda": pick("lambda_h") - pick("lambda_d"),
-            "phi": pick("phi"), "u": pick("u"), "u_f": pick("u_f"), "a_hat": pick("a_hat")}
+            "phi": pick("phi"), "u": pick("u"), "u_f": pick("u_f"), "a_hat": pick("a_hat"),
+            "lambda_h": pick("lambda_h")}
 
 
 class Engine:

@@ -25,8 +25,11 @@ interpolant); the monitored signals m (:data:`posforce.simulation.engine.MONITOR
 and their time derivatives m_dot = dm/dx f + dm/dt are evaluated there, every
 extremum inside a sub-interval is located as the root of the cubic Hermite
 interpolant's derivative, and where one would raise a signal's running peak (or
-extreme, for a_hat) CVODES integrates to that instant and the state there becomes a
-dense sample.  The peaks are taken over the grid and those samples.  On scipy's
+extreme, for a_hat and lambda_h) CVODES integrates to that instant and the state there
+becomes a dense sample.  The peaks are taken over the grid and those samples.  Where
+the contact force lambda_h changes sign between two sub-samples, the negative one and
+the state at the located crossing are dense samples too (the negative-contact
+intervals of the summary start and end there).  On scipy's
 solvers the dense samples are every accepted step's end and its dense midpoint.
 """
 
@@ -267,9 +270,10 @@ class _PeakTracker:
     def __init__(self, engine):
         self.slices = engine.monitor_slices
         n = engine.n_monitored
-        # a_hat's columns: both extremes count (min and max are reported)
+        # a_hat's and lambda_h's columns: both extremes count (min and max are reported)
         self.signed = np.zeros(n, dtype=bool)
         self.signed[self.slices["a_hat"]] = True
+        self.signed[self.slices["lambda_h"]] = True
         self.hi = np.full(n, -np.inf)
         self.lo = np.full(n, np.inf)
 
@@ -445,6 +449,68 @@ class _CvodesStepper:
                 break
         return tstar, x_star
 
+    def _crossings(self, ts: np.ndarray, xs: np.ndarray, m: np.ndarray
+                   ) -> list[tuple[float, np.ndarray]]:
+        """The zero crossings of the contact force lambda_h between the sub-samples ``ts``
+        (states ``xs``, monitored signals ``m``), as dense samples.
+
+        Where the sign changes between two sub-samples, and beside every sub-sample at
+        which |lambda_h| has a discrete local minimum (where two crossings could lie
+        between samples of the same sign), the cubic Hermite interpolant of lambda_h
+        (values and m_dot at both ends) is solved for its roots in the sub-interval;
+        CVODES integrates to each root and to the midpoint between two roots, and those
+        states, with the sub-samples at both ends, are the dense samples.
+        So the negative-contact intervals of the summary
+        (:func:`posforce.simulation.metrics.negative_intervals`) start and end at
+        located crossings, not at the output grid; a crossing the interpolant does not
+        have is not seen."""
+        sl = self.peaks.slices["lambda_h"]
+        if sl.stop - sl.start == 0 or ts.size < 2:
+            return []
+        lam = m[:, sl.start]
+        finite = np.isfinite(lam)
+        neg = finite & (lam < 0)
+        intervals = set(np.flatnonzero(neg[:-1] != neg[1:]).tolist())
+        a = np.abs(lam)
+        if a.size >= 3:
+            low = np.flatnonzero((a[1:-1] <= a[:-2]) & (a[1:-1] <= a[2:])) + 1
+            intervals.update((low - 1).tolist())
+            intervals.update(low.tolist())
+        intervals = sorted(i for i in intervals if finite[i] and finite[i + 1])
+        if not intervals:
+            return []
+        ends = sorted({j for i in intervals for j in (i, i + 1)})
+        where = {j: n for n, j in enumerate(ends)}
+        mm, md = self.engine.monitor(ts[ends], xs[ends])
+        col = sl.start
+        out: list[tuple[float, np.ndarray]] = []
+        for i in intervals:
+            ia, ib = where[i], where[i + 1]
+            t_a, h = float(ts[i]), float(ts[i + 1] - ts[i])
+            y0, y1 = mm[ia, col], mm[ib, col]
+            d0, d1 = md[ia, col] * h, md[ib, col] * h
+            c2 = 3.0 * (y1 - y0) - 2.0 * d0 - d1
+            c3 = 2.0 * (y0 - y1) + d0 + d1
+            coeffs = np.array([c3, c2, d0, y0])
+            if not np.all(np.isfinite(coeffs)) or not np.any(coeffs):
+                continue
+            roots = np.roots(coeffs)
+            roots = np.sort(roots[np.abs(roots.imag) <= 1e-9].real)
+            roots = roots[(roots > 0.0) & (roots < 1.0)]
+            if neg[i] != neg[i + 1] and roots.size == 0:
+                roots = np.array([y0 / (y0 - y1)])  # the interpolant misses it: linear
+            if roots.size == 0:
+                continue
+            # both ends (the signs on either side of the crossings), the roots, and
+            # between two roots the midpoint (the sign there)
+            out.extend(((float(ts[i]), xs[i]), (float(ts[i + 1]), xs[i + 1])))
+            stops = list(roots) + [0.5 * (r0 + r1) for r0, r1 in zip(roots[:-1], roots[1:],
+                                                                    strict=True)]
+            stops = sorted(float(v) for v in stops if 0.0 < v < 1.0)
+            X = self._integrate(t_a, h, tuple(stops), xs[i])
+            out.extend((t_a + v * h, X[n]) for n, v in enumerate(stops))
+        return out
+
     def advance(self, t_stop: float):
         grid, gi = self.grid, self.gi
         ge = int(np.searchsorted(grid, t_stop - 1e-12, side="left"))
@@ -497,6 +563,9 @@ class _CvodesStepper:
                                             near_x[j + 1], tstar, col)
                 dense_t.append(tstar)
                 dense_x.append(xstar)
+        for tc, xc in self._crossings(all_t, all_x, m):
+            dense_t.append(tc)
+            dense_x.append(xc)
         if dense_t:
             order = np.argsort(dense_t, kind="stable")
             dt = np.asarray(dense_t)[order]

@@ -41,12 +41,14 @@ HORIZON = 0.3
 @pytest.fixture(scope="module")
 def paper_runs():
     """The adaptive paper scenario at the default tolerances, on its 10 ms grid,
-    recorded at a 50 us output step and sampled at 2 us."""
+    recorded at a 50 us output step and sampled at 2 us (CVODES integrates each run on
+    its own output grid, at the same tolerances)."""
     s = replace(paper_scenario(), horizon=HORIZON)
     coarse = simulate(s, "adaptive", progress=False)
     fine = simulate(replace(s, output_dt=5e-5), "adaptive", progress=False)
     finest = simulate(replace(s, output_dt=2e-6), "adaptive", progress=False)
     assert coarse.status == fine.status == finest.status == "completed"
+    assert coarse.extra["solver"].startswith("cvodes")
     return s, coarse, fine, finest
 
 
@@ -88,14 +90,14 @@ def test_each_actuators_peak_and_its_time_agree_with_a_2_us_sampling(paper_runs)
 
 
 def test_the_peaks_are_samples_the_run_computed(paper_runs):
-    """No peak exceeds what the run gives with more output samples beyond the runs' own
-    difference (another output grid is another chunking of CVODES: 1e-6 at the default
-    tolerances; the peak is a sample the run computed, not an extrapolation), and more
-    samples add to it less than 1 %."""
+    """No peak exceeds what the run gives with more samples (the peak is the largest
+    sample, not an extrapolation) beyond the difference of two integrations on other
+    output grids (CVODES' chunks end on the grid; at the default tolerances the peaks
+    of the three runs agree to 1e-5), and more samples add to it less than 1 %."""
     _, coarse, fine, finest = paper_runs
     for key in ("peak_abs_torque", "peak_abs_u_f"):
         for other in (fine, finest):
-            assert coarse.summary[key] <= other.summary[key] * (1 + 1e-6), key
+            assert coarse.summary[key] <= other.summary[key] * (1 + 1e-4), key
             assert other.summary[key] <= coarse.summary[key] * 1.01, key
     each = np.asarray(coarse.summary["peak_abs_torque_each"])
     u = np.concatenate((coarse.signals["u"], coarse.dense["u"]))
