@@ -106,16 +106,20 @@ class ParamLayout:
 
 class Law:
     """A block's laws as ``casadi.Function``: ``out(t, x, u, p) -> y`` and, with states,
-    ``upd(t, x, u, p) -> dx``, with ``p`` laid out by ``layout``."""
+    ``upd(t, x, u, p) -> dx``, with ``p`` laid out by ``layout``; optionally
+    ``jump(t, x, u, p) -> x+``, the state's reset at a sample instant of a sampled-data
+    loop (:mod:`posforce.simulation.sampled`; ``u`` the inputs before the reset)."""
 
-    def __init__(self, out: ca.Function, upd: ca.Function | None, layout: ParamLayout):
-        self.out, self.upd, self.layout = out, upd, layout
+    def __init__(self, out: ca.Function, upd: ca.Function | None, layout: ParamLayout,
+                 jump: ca.Function | None = None):
+        self.out, self.upd, self.layout, self.jump = out, upd, layout, jump
 
     @classmethod
-    def build(cls, name: str, nx: int, nu: int, layout: ParamLayout, out_expr, upd_expr=None
-              ) -> Law:
-        """The Functions of the expressions ``out_expr(t, x, u, P)`` (and ``upd_expr``) on SX
-        symbols, ``P`` the named parameters (:meth:`ParamLayout.symbols`)."""
+    def build(cls, name: str, nx: int, nu: int, layout: ParamLayout, out_expr, upd_expr=None,
+              jump_expr=None) -> Law:
+        """The Functions of the expressions ``out_expr(t, x, u, P)`` (and ``upd_expr``,
+        ``jump_expr``) on SX symbols, ``P`` the named parameters
+        (:meth:`ParamLayout.symbols`)."""
         t, x, u = ca.SX.sym("t"), ca.SX.sym("x", nx), ca.SX.sym("u", nu)
         p = ca.SX.sym("p", layout.size)
         P = layout.symbols(p)
@@ -125,7 +129,11 @@ class Law:
         if upd_expr is not None:
             upd = ca.Function(f"{name}_upd", args, [ca.vec(upd_expr(t, x, u, P))], names,
                               ["dx"])
-        return cls(out, upd, layout)
+        jump = None
+        if jump_expr is not None:
+            jump = ca.Function(f"{name}_jump", args, [ca.vec(jump_expr(t, x, u, P))], names,
+                               ["x_plus"])
+        return cls(out, upd, layout, jump)
 
 
 def _numeric(value) -> np.ndarray:
