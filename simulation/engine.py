@@ -52,8 +52,8 @@ DRAWING = ("centre", "base", "hinge", "tip", "wheel_left", "wheel_right")
 #: the signals whose peaks (or extremes) the summary reports, by the name of the
 #: output that carries them (e_lambda is lambda_h - lambda_d, :func:`monitored`);
 #: lambda_h for its most negative value and its zero crossings (the negative-contact
-#: intervals)
-MONITORED = ("e", "e_lambda", "phi", "u", "u_f", "a_hat", "lambda_h")
+#: intervals); u_cmd, the commanded torque, with an actuator block (else empty)
+MONITORED = ("e", "e_lambda", "phi", "u", "u_f", "a_hat", "lambda_h", "u_cmd")
 #: the Functions of the engine's library
 FUNCTIONS = ("rhs", "jac_rhs", "outputs", "monitor", "monitored")
 #: the C compiler's flags for every Function's file, and its optimization level: the
@@ -117,7 +117,7 @@ def monitored(y, idx: dict) -> dict:
 
     return {"e": pick("e"), "e_lambda": pick("lambda_h") - pick("lambda_d"),
             "phi": pick("phi"), "u": pick("u"), "u_f": pick("u_f"), "a_hat": pick("a_hat"),
-            "lambda_h": pick("lambda_h")}
+            "lambda_h": pick("lambda_h"), "u_cmd": pick("u_cmd")}
 
 
 class Engine:
@@ -439,6 +439,9 @@ def signals_from(ys: np.ndarray, idx: dict, V: np.ndarray, points: np.ndarray
         sig[f"p_{name}"] = np.asarray(points[:, m, :], dtype=float)
     if "residual" in idx:
         sig["residual"] = ys[:, idx["residual"]]
+    for name in ("u_cmd", "t_sat"):  # with an actuator block (posforce.blocks.actuator)
+        if name in idx:
+            sig[name] = ys[:, idx[name]]
     return sig
 
 
