@@ -3,6 +3,8 @@
 With ``projection=(low, high)`` the estimate is kept in [low, high]
 componentwise: a component at a bound whose update points outward is frozen
 (the standard projection for a diagonal Gamma); without it, the law as printed.
+In a sampled-data loop (``sample_period``) the law is stepped at the samples by
+forward Euler and the projection clips after the step (:func:`euler_step`).
 
 States  : a_hat[n_a]
 Inputs  : Ys[n_a] = Y^T s (from the position controller)
@@ -33,19 +35,46 @@ def projected(rate, a_hat, low, high):
     return ca.vertcat(*out)
 
 
-def adaptation_law(n_a: int, Gamma, projection=None, name: str = "adaptation"):
+def euler_step(a_hat, rate, sample_period, low=None, high=None):
+    """The adaptation law discretized at the samples (forward Euler):
+    a_hat_{k+1} = a_hat_k + T_s rate(t_k), clipped into [low, high] after the step when
+    bounds are given (the projection of the sampled law)."""
+    stepped = a_hat + sample_period * rate
+    return stepped if low is None else ca.fmin(ca.fmax(stepped, low), high)
+
+
+def adaptation_law(n_a: int, Gamma, projection=None, name: str = "adaptation",
+                   sample_period: float | None = None):
     """The adaptation block (see the module docstring).
 
     Parameters
     ----------
     projection : None, or (low, high) arrays of bounds for a_hat.
+    sample_period : None (the continuous law), or T_s > 0: the law of a sampled-data loop,
+        a_hat held between samples (zero dynamics) and stepped by :func:`euler_step` in the
+        block's jump at every sample instant (parameter ``sample_period``).
     """
     inp, out = Ports(("Ys", n_a)), Ports(("a_hat", n_a))
+    lo = hi = None
     if projection is not None:
         lo = f64(projection[0])
         hi = f64(projection[1])
         if lo.shape != (n_a,) or hi.shape != (n_a,) or np.any(lo >= hi):
             raise ValueError("projection: need low < high, one pair per estimated parameter")
+    params = {"adapt_Gamma": np.asarray(Gamma, float)}
+    states = [f"a_hat_state[{i}]" for i in range(n_a)]
+    if sample_period is not None:
+        layout = ParamLayout(("adapt_Gamma", (n_a, n_a)), ("sample_period", ()))
+
+        def jump(t, x, u, P):
+            return euler_step(x, adaptation_rate(u, P["adapt_Gamma"]), P["sample_period"],
+                              lo, hi)
+
+        law = Law.build("adaptation", n_a, inp.size, layout, lambda t, x, u, P: x,
+                        lambda t, x, u, P: ca.SX.zeros(n_a), jump)
+        return block(law, name=name, inputs=inp.labels, outputs=out.labels, states=states,
+                     params=dict(params, sample_period=float(sample_period)),
+                     feedthrough=False)
     layout = ParamLayout(("adapt_Gamma", (n_a, n_a)))
 
     def upd(t, x, u, P):
@@ -53,6 +82,5 @@ def adaptation_law(n_a: int, Gamma, projection=None, name: str = "adaptation"):
         return rate if projection is None else projected(rate, x, lo, hi)
 
     law = Law.build("adaptation", n_a, inp.size, layout, lambda t, x, u, P: x, upd)
-    return block(law, name=name, inputs=inp.labels, outputs=out.labels,
-                 states=[f"a_hat_state[{i}]" for i in range(n_a)],
-                 params={"adapt_Gamma": np.asarray(Gamma, float)}, feedthrough=False)
+    return block(law, name=name, inputs=inp.labels, outputs=out.labels, states=states,
+                 params=params, feedthrough=False)
