@@ -8,6 +8,9 @@ on SX symbols into
 * ``rhs(t, x, theta) -> dx``, the closed loop's state derivative, and its Jacobian,
 * ``outputs(t, x, theta) -> (y, V, points)``: all block outputs, the Lyapunov function
   V of (27)/(37) with the true model and the drawing points (what the tracer records),
+* ``jump(t, x, theta) -> x+``: the state after the resets of a sampled-data loop's
+  sample instant (each block's :attr:`~posforce.blocks.ports.Law.jump` with its inputs
+  before the instant; the identity without such blocks),
 * ``monitor(t, x, theta) -> (m, m_dot)``: the signals whose peaks a run reports
   (:data:`MONITORED`) and their time derivatives, dm/dt = dm/dx f + dm/dt (the peaks
   are located where m_dot vanishes, :mod:`posforce.simulation.runner`),
@@ -55,14 +58,14 @@ DRAWING = ("centre", "base", "hinge", "tip", "wheel_left", "wheel_right")
 #: intervals); u_cmd, the commanded torque, with an actuator block (else empty)
 MONITORED = ("e", "e_lambda", "phi", "u", "u_f", "a_hat", "lambda_h", "u_cmd")
 #: the Functions of the engine's library
-FUNCTIONS = ("rhs", "jac_rhs", "outputs", "monitor", "monitored")
+FUNCTIONS = ("rhs", "jac_rhs", "outputs", "monitor", "monitored", "jump")
 #: the C compiler's flags for every Function's file, and its optimization level: the
 #: right-hand side and the outputs, evaluated most, at -O2; the Jacobian (ten times the
 #: right-hand side's code, evaluated once every few steps by BDF) and the monitored
 #: signals' derivatives at -O0, where gcc takes seconds instead of half a minute
 CFLAGS = ("-fPIC",)
 OPTIMIZE = {"rhs": ("-O2",), "outputs": ("-O2",), "monitored": ("-O2",), "jac_rhs": ("-O0",),
-            "monitor": ("-O0",)}
+            "monitor": ("-O0",), "jump": ("-O2",)}
 
 
 #: libraries loaded in this process, by their index file: (library, its Functions)
@@ -190,6 +193,14 @@ class Engine:
             d = law.upd(t, xs, gather(b), block_p(b))
             for n, j in enumerate(range(b["x"].start, b["x"].stop)):
                 dx[j] = d[n]
+        # the jump map of a sampled-data loop (posforce.simulation.sampled): the blocks'
+        # resets with their inputs before the instant; a block without one keeps its state
+        xp = [x[j] for j in range(self.nx)]
+        for b in c.blocks:
+            if getattr(b["sys"].law, "jump", None) is not None:
+                d = b["sys"].law.jump(t, x[b["x"]], gather(b), block_p(b))
+                for n, j in enumerate(range(b["x"].start, b["x"].stop)):
+                    xp[j] = d[n]
         f = ca.vertcat(*dx)
         yv = ca.vertcat(*y)
         V, points = self._tracer_terms(yv, named)
@@ -210,6 +221,7 @@ class Engine:
                                    ["y", "V", "points"]),
             "monitor": ca.Function("monitor", args, [mv, mdot], names, ["m", "mdot"]),
             "monitored": ca.Function("monitored", args, [mv], names, ["m"]),
+            "jump": ca.Function("jump", args, [ca.vertcat(*xp)], names, ["x_plus"]),
         }
         self.n_monitored = at
         self._sym = (t, x, theta, f)
@@ -264,7 +276,7 @@ class Engine:
         # and the monitored signals are derived from them by this module's code, whose
         # text is in the key too), the compiler and its flags, CasADi's version
         key = hashlib.sha256()
-        for name in ("rhs", "outputs"):
+        for name in ("rhs", "outputs", "jump"):
             key.update(self.sx[name].serialize().encode())
         key.update(Path(__file__).read_bytes())
         key.update(repr((OPTIMIZE, CFLAGS, cc, ca.__version__)).encode())
