@@ -40,8 +40,9 @@ def is_interrupt(exc: BaseException | None) -> bool:
     A KeyboardInterrupt does not always arrive as itself.  An extension module whose
     initialization runs Python code (an import, say) and is interrupted there reports
     the failure its own way: pybind11's modules (matplotlib's ``ft2font``) raise
-    ``ImportError: initialization failed`` from the KeyboardInterrupt, a compiled numba
-    function a ``SystemError``.  The chain is walked through ``__cause__`` and
+    ``ImportError: initialization failed`` from the KeyboardInterrupt, and a C function
+    that returns while the KeyboardInterrupt is set a ``SystemError`` ("returned a
+    result with an exception set").  The chain is walked through ``__cause__`` and
     ``__context__`` alike (a bounded walk: chains can be long, never cyclic here).
     """
     stack = [exc]

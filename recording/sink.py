@@ -3,10 +3,10 @@
 Importing Rerun (and pandas, which pyarrow loads on Rerun's first text) takes about
 0.5 s, a quarter of a ``posforce simulate`` that takes 2 s.  The command therefore
 starts one child process first thing, ``python -m posforce.recording.sink``, which
-imports Rerun while the command itself imports python-control, SciPy and numba and
-builds the diagrams (on a machine with a second core the two run side by side), and
-hands it each recording's calls: :class:`RecordingProcess` is the parent's end,
-:class:`RemoteRecorder` a recorder with the interface of
+imports Rerun while the command itself imports python-control, SciPy and CasADi and
+builds the diagrams and their engines (on a machine with a second core the two run
+side by side), and hands it each recording's calls: :class:`RecordingProcess` is the
+parent's end, :class:`RemoteRecorder` a recorder with the interface of
 :class:`posforce.recording.writer.Recorder` whose calls become messages, and
 :func:`serve` the child's loop, which makes them on real recorders.  The recorded
 files are the same: the child runs the same :class:`~posforce.recording.writer.Recorder`.

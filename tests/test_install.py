@@ -3,7 +3,7 @@
 Builds the wheel from a copy of the source tree (non-editable), installs it with
 ``--no-deps`` into a fresh venv whose dependencies come from the test's own
 environment (a ``.pth`` file naming this interpreter's site-packages, so the test
-does not download numba, rerun-sdk, ... again), lists the installed files, and runs
+does not download casadi, rerun-sdk, ... again), lists the installed files, and runs
 the console script from a temporary directory.
 """
 

@@ -111,7 +111,8 @@ def test_the_console_script_too(tmp_path):
 
 
 def test_a_ctrl_c_reported_as_another_exception_is_a_ctrl_c():
-    # what pybind11 raises, and numba's SystemError
+    # what pybind11 raises, and the SystemError of a C function that returns with the
+    # KeyboardInterrupt set
     try:
         try:
             raise KeyboardInterrupt
@@ -123,7 +124,7 @@ def test_a_ctrl_c_reported_as_another_exception_is_a_ctrl_c():
         try:
             raise KeyboardInterrupt
         except KeyboardInterrupt:
-            raise SystemError("<numba> returned a result with an exception set") from None
+            raise SystemError("<built-in f> returned a result with an exception set") from None
     except SystemError as hidden:  # "from None" still keeps the context
         assert is_interrupt(hidden)
     try:
