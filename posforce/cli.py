@@ -648,12 +648,13 @@ def console() -> None:
     """The console script: :func:`main`, then exit with its status.
 
     Two settings of the cyclic garbage collector, for a short process that imports
-    python-control, SciPy, Rerun and numba (a million objects): full collections only
-    after 100 collections of the middle generation instead of 10 (during the imports
-    Python otherwise traverses everything four times, 0.13 s of a 2.5 s run; the young
+    python-control, SciPy, matplotlib and CasADi (about 120 000 objects the collector
+    tracks): full collections only after 100 collections of the middle generation
+    instead of 10 (a warm ``simulate --case both --no-figures --no-record`` otherwise
+    makes 3 full collections instead of 1, 0.05-0.08 s of CPU each; the young
     generations are still collected as usual), and, before the interpreter shuts down,
     every object frozen out of the collector (``gc.freeze``: its final collections
-    would cost another 0.3-0.4 s, for memory the process returns anyway).  Modules are
+    would cost about as much again, for memory the process returns anyway).  Modules are
     still torn down and ``atexit`` handlers still run (every file is closed by then).
     """
     young, middle, _ = gc.get_threshold()
