@@ -4,7 +4,8 @@
 
 States  : none
 Inputs  : u_p[4], u_f[k], q[7]
-Outputs : u[4] = (tau_l, tau_r, tau_1, tau_2)
+Outputs : u[4] = (tau_l, tau_r, tau_1, tau_2) (named ``u_cmd`` when an actuator block,
+          :mod:`posforce.blocks.actuator`, stands between the allocation and the plant)
 Params  : alloc_model_p (the controllers' model parameters)
 """
 
@@ -27,8 +28,9 @@ def allocate(u_p, u_f, B1inv_JwT):
     return u_p - ca.mtimes(B1inv_JwT, u_f)
 
 
-def allocation(model: NumericModel, name: str = "allocation"):
-    """The allocation block (see the module docstring)."""
+def allocation(model: NumericModel, name: str = "allocation", output: str = "u"):
+    """The allocation block (see the module docstring); ``output`` names its torque
+    signal (``"u_cmd"``: the commanded torque an actuator block limits)."""
     cm = casadi_model(model)
     k = len(model.inputs.constraint)
     inp = Ports(("u_p", 4), ("u_f", k), ("q", 7))
@@ -39,6 +41,6 @@ def allocation(model: NumericModel, name: str = "allocation"):
         return allocate(u[inp["u_p"]], u[inp["u_f"]], B1inv_JwT)
 
     law = Law.build("allocation", 0, inp.size, layout, out)
-    sys = block(law, name=name, inputs=inp.labels, outputs=vec("u", 4),
+    sys = block(law, name=name, inputs=inp.labels, outputs=vec(output, 4),
                 params={PREFIX + "model_p": np.asarray(model.p, dtype=float)}, feedthrough=True)
     return sys

@@ -5,7 +5,10 @@
     adaptation --a_hat--> position, force;  position --Ys--> adaptation
 
 The nonadaptive and adaptive loops are made of the same blocks; the adaptive
-loop adds the adaptation law and feeds a_hat to both controllers.
+loop adds the adaptation law and feeds a_hat to both controllers.  With the
+scenario's ``[actuators] torque_limit`` an actuator block stands between the
+allocation and the plant (allocation --u_cmd--> actuators --u--> plant, contact);
+without it the diagram has no such block and the allocation's output is ``u``.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from dataclasses import dataclass, field
 import control as ct
 import numpy as np
 
+from ..blocks.actuator import actuators
 from ..blocks.adaptation import adaptation_law
 from ..blocks.allocation import allocation
 from ..blocks.force import force_controller
@@ -83,6 +87,11 @@ def build_diagram(scenario: Scenario, case: str = "nonadaptive",
     a_true = true_model.theta_vector()
     na = len(a_true)
     g = scenario.gains
+    bias = np.asarray(scenario.sensor_bias, dtype=float)
+    if loop != "sensor" and np.any(bias != 0):
+        raise ValueError(f"[sensor] bias = {bias.tolist()} needs the sensor force loop, "
+                         f"not {loop!r}")
+    limited = scenario.torque_limit is not None
     blocks = [
         plant(true_model, alpha=scenario.alpha, beta=scenario.beta),
         reference(model, scenario.reference, g.lambda_d),
@@ -90,11 +99,13 @@ def build_diagram(scenario: Scenario, case: str = "nonadaptive",
                             as_matrix(g.Lambda, 3), adaptive=adaptive),
         force_controller(model, as_matrix(g.Kf, k), as_matrix(g.K0, 4), as_matrix(g.K1, 4),
                          loop=loop, adaptive=adaptive),
-        allocation(model),
+        allocation(model, output="u_cmd" if limited else "u"),
         contact_force(k),
     ]
+    if limited:
+        blocks.append(actuators(scenario.torque_limit))
     if loop == "sensor":
-        blocks.append(force_sensor(k, scenario.sensor_tau))
+        blocks.append(force_sensor(k, scenario.sensor_tau, bias=bias))
     if adaptive:
         proj = None
         if scenario.projection is not None:
@@ -102,7 +113,8 @@ def build_diagram(scenario: Scenario, case: str = "nonadaptive",
             proj = (lo * a_true, hi * a_true)
         blocks.append(adaptation_law(na, as_matrix(g.Gamma, na), proj))
     outlist = (vec("q", 7) + vec("dw", 4) + vec("e", 3) + vec("lambda_h", k) + vec("u", 4)
-               + vec("u_f", k) + (vec("a_hat", na) if adaptive else []))
+               + vec("u_f", k) + (vec("a_hat", na) if adaptive else [])
+               + (vec("u_cmd", 4) + vec("t_sat", 4) if limited else []))
     # the outputs carry the signal names (system.output_labels: 'q[0]', ..., 'e[0]', ...),
     # so input_output_response(...).outputs can be indexed by name (output_index)
     system = ct.interconnect(blocks, inplist=[], outlist=outlist, outputs=outlist,

@@ -15,6 +15,8 @@ Scenario files are TOML::
     [initial]     q, dq
     [adaptation]  unknowns, a_hat0_ratio, projection
     [loop]        force_loop, sensor_tau
+    [sensor]      bias
+    [actuators]   torque_limit
     [simulation]  horizon, rtol, atol, method, segments, output_dt
 
 Missing tables and keys take the defaults of the dataclasses below.  A gain is a
@@ -26,6 +28,13 @@ Kf is k x k, lambda_d has k entries and Gamma is n_a x n_a.  When k or n_a
 differ from the paper's, a missing gain is the paper's diagonal value times the
 identity of the right size (and a missing reference is the paper's, cut to
 n_zeta components).
+
+``[actuators] torque_limit`` (absent by default: no limits) is the motors' torque limit
+tau_max [N m], a number for all four actuators or a list of four in the order of u
+(tau_l, tau_r, tau_1, tau_2), each positive: the plant gets the allocation's torque
+clipped to [-tau_max, tau_max] (:mod:`posforce.blocks.actuator`).  ``[sensor] bias``
+(0 by default; a number or k numbers [N]) is added to the force sensor's reading; it
+needs the sensor loop (``[loop] force_loop = "sensor"``: the exact loop has no sensor).
 
 ``[params]`` is the model the controllers use; ``[plant]`` (empty by default)
 gives the true plant's physical parameters where they differ from it (a
@@ -148,6 +157,11 @@ class Scenario:
     #: force loop: "exact" (the affine algebraic loop solved exactly) or "sensor"
     force_loop: str = "exact"
     sensor_tau: float = 1e-3
+    #: the force sensor's bias [N], (k,) (added to its reading; the sensor loop only)
+    sensor_bias: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    #: the actuators' torque limits tau_max [N m], (4,) in the order of u; None: no limits
+    #: (no actuator block in the diagram)
+    torque_limit: np.ndarray | None = None
     #: solver
     horizon: float = 20.0
     rtol: float = 1e-6
@@ -180,6 +194,8 @@ TABLES: dict[str, tuple[str, ...]] = {
     "initial": ("q", "dq", "on_constraint"),
     "adaptation": ("unknowns", "a_hat0_ratio", "projection"),
     "loop": ("force_loop", "sensor_tau"),
+    "sensor": ("bias",),
+    "actuators": ("torque_limit",),
     "simulation": ("horizon", "rtol", "atol", "method", "segments", "output_dt", "engine"),
 }
 TOP_LEVEL_KEYS: tuple[str, ...] = ("name",)
@@ -192,6 +208,7 @@ COORDINATES: tuple[str, ...] = ("x", "y", "theta", "phi_l", "phi_r", "q1", "q2")
 #: manipulator coordinates q_r: those a holonomic constraint may fix
 MANIPULATOR_COORDINATES: tuple[str, ...] = ("q1", "q2")
 N_W = 4  # w = (xi_1, q_r)
+N_U = 4  # u = (tau_l, tau_r, tau_1, tau_2)
 #: function names allowed in a constraint expression (as SymPy reads them)
 _FUNCTIONS = frozenset({
     "sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh",
@@ -585,6 +602,24 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", source_text: str =
                                FORCE_LOOPS)
     sensor_tau = reader.positive("loop", "sensor_tau", tl.get("sensor_tau", base.sensor_tau))
 
+    # ---------------------------------------------------------- [sensor], [actuators]
+    tsen = tables.get("sensor", {})
+    sensor_bias = np.zeros(k)
+    if "bias" in tsen:
+        sensor_bias = reader.vector("sensor", "bias", tsen["bias"], k, scalar_ok=True)
+        if np.any(sensor_bias != 0) and force_loop != "sensor":
+            raise reader.fail(f"{reader.where('sensor', 'bias', tsen['bias'])}: needs [loop] "
+                              f"force_loop = \"sensor\" (the {force_loop} loop has no force "
+                              "sensor)")
+    tact = tables.get("actuators", {})
+    torque_limit = None
+    if tact.get("torque_limit") is not None and tact.get("torque_limit") is not False:
+        value = tact["torque_limit"]
+        torque_limit = reader.vector("actuators", "torque_limit", value, N_U, scalar_ok=True)
+        if not np.all(torque_limit > 0):
+            raise reader.fail(f"{reader.where('actuators', 'torque_limit', value)}: "
+                              "must be positive")
+
     # ---------------------------------------------------------- [simulation]
     ts = tables.get("simulation", {})
     horizon = reader.positive("simulation", "horizon", ts.get("horizon", base.horizon))
@@ -610,7 +645,8 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", source_text: str =
         constraint=constraint, constrained=constrained, alpha=alpha, beta=beta,
         q0=q0, dq0=dq0, on_constraint=on_constraint, unknowns=unknowns,
         a_hat0_ratio=ratio, projection=projection,
-        force_loop=force_loop, sensor_tau=sensor_tau, horizon=horizon, rtol=rtol,
+        force_loop=force_loop, sensor_tau=sensor_tau, sensor_bias=sensor_bias,
+        torque_limit=torque_limit, horizon=horizon, rtol=rtol,
         atol=atol, method=method, segments=segments, output_dt=output_dt, engine=engine,
         source_text=source_text,
     )
@@ -675,6 +711,7 @@ def _check_limits(s: Scenario, reader: _Reader) -> None:
     if s.segments > MAX_SEGMENTS:
         raise reader.fail(f"{where('simulation', 'segments', s.segments)}: exceeds the "
                           f"limit of {MAX_SEGMENTS} segments")
+    _check_devices(s, reader)
     memory = _memory_bytes()
     need = samples * BYTES_PER_SAMPLE
     if memory is not None and need > memory // 2:
@@ -683,6 +720,45 @@ def _check_limits(s: Scenario, reader: _Reader) -> None:
             f"about {_size(need)}, more than half of this machine's memory "
             f"({_size(memory)}; raise output_dt or shorten the horizon)"
         )
+
+
+def _check_devices(s: Scenario, reader: _Reader) -> None:
+    """The actuators' limits positive (four of them), the sensor's bias finite (k of
+    them) and only on the sensor loop: for a scenario read from a file and one changed
+    in Python (``--loop exact`` over a file with a bias)."""
+    where = reader.where
+    k = len(s.constraint)
+    if s.torque_limit is not None:
+        value = s.torque_limit
+        arr = np.asarray(value, dtype=float) if _is_numeric(value) else None
+        shown = _plain(value)
+        if arr is None or arr.shape != (N_U,):
+            raise reader.fail(f"{where('actuators', 'torque_limit', shown)}: expected a list "
+                              f"of {N_U} numbers or a number")
+        if not np.all(np.isfinite(arr)):
+            raise reader.fail(f"{where('actuators', 'torque_limit', shown)}: must be finite")
+        if not np.all(arr > 0):
+            raise reader.fail(f"{where('actuators', 'torque_limit', shown)}: must be positive")
+    value = s.sensor_bias
+    arr = np.asarray(value, dtype=float) if _is_numeric(value) else None
+    shown = _plain(value)
+    if arr is None or arr.shape != (k,):
+        raise reader.fail(f"{where('sensor', 'bias', shown)}: expected a list of {k} "
+                          f"number{'s' if k > 1 else ''} or a number")
+    if not np.all(np.isfinite(arr)):
+        raise reader.fail(f"{where('sensor', 'bias', shown)}: must be finite")
+    if np.any(arr != 0) and s.force_loop != "sensor":
+        raise reader.fail(f"{where('sensor', 'bias', shown)}: needs [loop] force_loop = "
+                          f"\"sensor\" (the {s.force_loop} loop has no force sensor)")
+
+
+def _is_numeric(value) -> bool:
+    """A number, or an array or list of numbers (not of strings or booleans)."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):
+        return False
+    return arr.dtype.kind in "iuf"
 
 
 def check_limits(s: Scenario, source: str = "<scenario>") -> None:
@@ -941,7 +1017,8 @@ def scenario_to_dict(s: Scenario) -> dict:
 
     Gains are full matrices (lists of lists), vectors lists; ``[initial] q`` is
     None for the default initial state and ``[adaptation] projection`` is None for
-    the law as printed.  ``scenario_from_dict`` reads it back (the constraint
+    the law as printed; ``[actuators] torque_limit`` is None without limits.
+    ``scenario_from_dict`` reads it back (the constraint
     ``phi`` is always a list here; ``source_text`` is kept as a top-level key).
     """
     return {
@@ -962,6 +1039,9 @@ def scenario_to_dict(s: Scenario) -> dict:
             "projection": None if s.projection is None else [float(v) for v in s.projection],
         },
         "loop": {"force_loop": s.force_loop, "sensor_tau": float(s.sensor_tau)},
+        "sensor": {"bias": _plain(np.asarray(s.sensor_bias, dtype=float))},
+        "actuators": {"torque_limit": None if s.torque_limit is None
+                      else _plain(np.asarray(s.torque_limit, dtype=float))},
         "simulation": {
             "horizon": float(s.horizon), "rtol": float(s.rtol), "atol": float(s.atol),
             "method": s.method, "segments": int(s.segments), "output_dt": float(s.output_dt),

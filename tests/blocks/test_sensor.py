@@ -1,8 +1,10 @@
-"""The force sensor: tau lambda_meas_dot = lambda_h - lambda_meas, output lambda_meas."""
+"""The force sensor: tau lambda_lag_dot = lambda_h - lambda_lag, output lambda_lag + bias."""
 
 from __future__ import annotations
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from posforce.blocks.sensor import force_sensor
 
@@ -25,3 +27,26 @@ def test_the_sensor_reads_its_time_constant_from_its_params():
     sys = force_sensor(1, 1.0)
     got = sys.dynamics(0.0, [2.0], [5.0], params={"sensor_tau": 0.5})
     assert agree(got, [6.0])
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(-1e4, 1e4), min_size=2, max_size=2),
+       st.lists(st.floats(-1e4, 1e4), min_size=2, max_size=2),
+       st.lists(st.floats(-100, 100), min_size=2, max_size=2), st.floats(1e-5, 1.0))
+def test_the_bias_offsets_the_reading_not_the_lag(lam_h, lam_lag, bias, tau):
+    lam_h, lam_lag, bias = (np.asarray(v, float) for v in (lam_h, lam_lag, bias))
+    sys = force_sensor(2, tau, bias=bias)
+    y = unpack(sys.output_labels, sys.output(0.0, lam_lag, lam_h), "lambda_meas")
+    assert np.array_equal(y, lam_lag + bias)
+    # the lag's state follows the true force, whatever the bias
+    got = sys.dynamics(0.0, lam_lag, pack(sys.input_labels, lambda_h=lam_h))
+    assert agree(got, (lam_h - lam_lag) / tau)
+
+
+def test_a_zero_bias_reads_the_lag_bit_for_bit_and_the_bias_is_a_param():
+    sys = force_sensor(1, 0.01)
+    for x in (0.1 + 0.2, -3.7e-300, 1e300, -0.0):
+        assert np.array_equal(sys.output(0.0, [x], [5.0]), [x])
+    y = sys.output(0.0, [2.0], [5.0], params={"sensor_tau": 0.01, "sensor_bias": [0.25]})
+    assert np.array_equal(y, [2.25])
+    assert np.array_equal(force_sensor(1, 0.01, bias=-1.5).output(0.0, [2.0], [5.0]), [0.5])

@@ -237,3 +237,59 @@ def test_without_projection_the_printed_law_leaves_the_bounds(scenario):
     assert ratio.min() < 0.0  # far below the bound 0.25 b, even negative
     assert ratio.max() > 2.0
     assert run.t[np.argmin(ratio)] < 0.1
+
+
+# ------------------------------------------------------------------ actuators, sensor bias
+
+def _paper_text() -> str:
+    from posforce.simulation.scenario import packaged_scenario_text
+
+    return packaged_scenario_text("paper")[0]
+
+
+@pytest.mark.parametrize("case", ["nonadaptive", "adaptive"])
+def test_the_paper_scenario_is_unchanged_by_absent_actuators_and_a_zero_bias(case):
+    from posforce.simulation.engine import Engine
+    from posforce.simulation.scenario import parse_scenario
+
+    paper = parse_scenario(_paper_text(), "paper.toml")
+    # an [actuators] table without a limit and a zero bias: the features off
+    off = parse_scenario(_paper_text() + "\n[actuators]\n\n[sensor]\nbias = 0.0\n", "off.toml")
+    assert off.torque_limit is None and paper.torque_limit is None
+    d_paper, d_off = build_diagram(paper, case), build_diagram(off, case)
+    names = [sub.name for sub in d_off.system.syslist]
+    assert names == [sub.name for sub in d_paper.system.syslist]
+    assert "actuators" not in names and "u_cmd" not in CompiledDiagram(
+        d_off.system).signal_index()
+    e_paper, e_off = Engine(d_paper), Engine(d_off)
+    assert e_off.sx["rhs"].serialize() == e_paper.sx["rhs"].serialize()
+    assert np.array_equal(e_off.theta, e_paper.theta)
+    horizon = 0.5
+    runs = [simulate(replace(s, horizon=horizon), case, progress=False) for s in (paper, off)]
+    for name, value in runs[0].signals.items():
+        assert np.array_equal(runs[1].signals[name], value), name
+    assert np.array_equal(runs[1].dense_t, runs[0].dense_t)
+    # and a limit puts the block in: the run then differs
+    limited = replace(paper, torque_limit=np.full(4, 100.0))
+    d = build_diagram(limited, case)
+    assert [sub.name for sub in d.system.syslist][:7] == BASE + ["actuators"]
+    assert Engine(d).sx["rhs"].serialize() != e_paper.sx["rhs"].serialize()
+
+
+def test_a_sensor_bias_shifts_the_steady_force_by_kf_over_1_plus_kf():
+    """With the sensor loop the force law (26) feeds back lambda_meas = lambda_lag + bias;
+    the allocation (24) keeps u_f out of the motion, so at steady state the contact force
+    changes by d lambda_h = -K_f (d lambda_h + bias): -K_f / (1 + K_f) bias."""
+    from posforce.simulation.scenario import paper_scenario
+
+    base = replace(paper_scenario(), force_loop="sensor", horizon=3.0)
+    bias = 2.0
+    runs = {b: simulate(replace(base, sensor_bias=np.array([b])), "nonadaptive",
+                        progress=False) for b in (0.0, bias, -bias)}
+    kf = float(base.gains.Kf[0, 0])
+    for b in (bias, -bias):
+        shift = runs[b].summary["final_e_lambda"] - runs[0.0].summary["final_e_lambda"]
+        assert abs(shift - (-kf / (1 + kf) * b)) <= 1e-6 * abs(b), (b, shift)
+    # the diagram refuses a bias on the exact loop (it has no sensor)
+    with pytest.raises(ValueError, match="bias"):
+        build_diagram(replace(base, sensor_bias=np.array([bias])), force_loop="exact")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,7 @@ from posforce.simulation.scenario import (
     Reference,
     Scenario,
     ScenarioError,
+    check_limits,
     load_scenario,
     paper_scenario,
     parse_scenario,
@@ -490,3 +492,115 @@ def test_a_derivation_past_its_time_limit_is_stopped_in_one_line(tmp_path, monke
     monkeypatch.setenv("POSFORCE_CACHE_DIR", str(tmp_path / "cache"))
     with pytest.raises(ScenarioError, match=r"\[constraint\] phi = .*past the limit of 0.2 s"):
         parse_scenario('[constraint]\nphi = "l1 + l2*sin(q2) + 0.00123*q1"\n', "slow.toml")
+
+
+# ------------------------------------------------------------------ [actuators], [sensor]
+
+def test_actuator_limits_and_a_sensor_bias_are_read_and_round_trip():
+    s = parse_scenario("[actuators]\ntorque_limit = [10, 20.5, 30, 40]\n[loop]\n"
+                       "force_loop = 'sensor'\n[sensor]\nbias = -0.25\n", "dev.toml")
+    np.testing.assert_array_equal(s.torque_limit, [10.0, 20.5, 30.0, 40.0])
+    np.testing.assert_array_equal(s.sensor_bias, [-0.25])
+    record = json.loads(json.dumps(scenario_to_dict(s)))
+    assert record["actuators"] == {"torque_limit": [10.0, 20.5, 30.0, 40.0]}
+    assert record["sensor"] == {"bias": [-0.25]}
+    assert scenario_from_dict(record) == s
+    assert scenario_from_dict(record) != replace(s, torque_limit=np.array([10, 20.5, 30, 41.0]))
+    # a number is every actuator's limit; no table, an empty one, or false: no limits
+    one = parse_scenario("[actuators]\ntorque_limit = 7.5\n", "one.toml")
+    np.testing.assert_array_equal(one.torque_limit, np.full(4, 7.5))
+    for text in ("", "[actuators]\n", "[actuators]\ntorque_limit = false\n"):
+        off = parse_scenario(text, "off.toml")
+        assert off.torque_limit is None and off == Scenario()
+        assert scenario_to_dict(off)["actuators"] == {"torque_limit": None}
+        np.testing.assert_array_equal(off.sensor_bias, [0.0])
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.floats(1e-6, 1e9), min_size=4, max_size=4), st.floats(-1e3, 1e3))
+def test_any_positive_limits_and_finite_bias_round_trip(limits, bias):
+    text = (f"[actuators]\ntorque_limit = {limits!r}\n[loop]\nforce_loop = 'sensor'\n"
+            f"[sensor]\nbias = {bias!r}\n")
+    s = parse_scenario(text, "h.toml", check_constraint=False)
+    np.testing.assert_array_equal(s.torque_limit, limits)
+    assert scenario_from_dict(scenario_to_dict(s), check_constraint=False) == s
+
+
+DEVICE_BAD = [
+    ("[actuators]\ntorque_limit = 0", r"\[actuators\] torque_limit = 0: must be positive"),
+    ("[actuators]\ntorque_limit = -5.0",
+     r"\[actuators\] torque_limit = -5\.0: must be positive"),
+    ("[actuators]\ntorque_limit = [10.0, 10.0, 0.0, 10.0]",
+     r"\[actuators\] torque_limit = \[10\.0, 10\.0, 0\.0, 10\.0\]: must be positive"),
+    ("[actuators]\ntorque_limit = [10.0, 10.0, 10.0]",
+     r"\[actuators\] torque_limit = \[10\.0, 10\.0, 10\.0\]: expected a list of 4 numbers "
+     r"or a number"),
+    ("[actuators]\ntorque_limit = [1, 2, 3, 4, 5]",
+     r"\[actuators\] torque_limit = \[1, 2, 3, 4, 5\]: expected a list of 4"),
+    ("[actuators]\ntorque_limit = 'strong'",
+     r"\[actuators\] torque_limit = 'strong': expected a list of 4"),
+    ("[actuators]\ntorque_limit = inf", r"\[actuators\] torque_limit = inf: must be finite"),
+    ("[actuators]\nrate_limit = 3.0", r"unknown key \[actuators\] rate_limit"),
+    ("[sensor]\nbias = 0.5",
+     r"\[sensor\] bias = 0\.5: needs \[loop\] force_loop = \"sensor\""),
+    ("[loop]\nforce_loop = 'sensor'\n[sensor]\nbias = [1.0, 2.0]",
+     r"\[sensor\] bias = \[1\.0, 2\.0\]: expected a list of 1 number or a number"),
+    ("[loop]\nforce_loop = 'sensor'\n[sensor]\nbias = nan", r"\[sensor\] bias = nan: must be"),
+    ("[loop]\nforce_loop = 'sensor'\n[sensor]\nbias = 'x'", r"\[sensor\] bias = 'x': expected"),
+    ("[sensor]\nnoise = 0.1", r"unknown key \[sensor\] noise"),
+]
+
+
+@pytest.mark.parametrize(("text", "pattern"), DEVICE_BAD, ids=[b[0][:40] for b in DEVICE_BAD])
+def test_bad_actuator_or_sensor_keys_raise_one_line_naming_the_key(text, pattern):
+    with pytest.raises(ScenarioError, match=pattern) as info:
+        parse_scenario(text, "bad.toml")
+    assert "\n" not in str(info.value) and str(info.value).startswith("scenario bad.toml: ")
+
+
+@pytest.mark.parametrize(("change", "pattern"), [
+    ({"torque_limit": np.array([1.0, -1.0, 1.0, 1.0])}, r"torque_limit = .*must be positive"),
+    ({"torque_limit": np.array([1.0, 1.0])}, r"torque_limit = \[1\.0, 1\.0\]: expected a list"),
+    ({"torque_limit": np.array([1.0, np.inf, 1.0, 1.0])}, r"torque_limit = .*must be finite"),
+    ({"sensor_bias": np.array([0.5])}, r"\[sensor\] bias = \[0\.5\]: needs \[loop\]"),
+    ({"sensor_bias": np.array([np.nan]), "force_loop": "sensor"}, r"bias = \[nan\]: must be"),
+])
+def test_check_limits_catches_actuators_or_a_bias_changed_in_python(change, pattern):
+    with pytest.raises(ScenarioError, match=pattern):
+        check_limits(replace(paper_scenario(), **change), "py")
+
+
+#: (scenario text, words of the one line): refused by the CLI with exit 2, nothing written
+CLI_BAD = [
+    ("[actuators]\ntorque_limit = -1.0\n", ["[actuators] torque_limit = -1.0", "positive"]),
+    ("[actuators]\ntorque_limit = [1.0, 2.0]\n",
+     ["[actuators] torque_limit = [1.0, 2.0]", "list of 4"]),
+    ("[sensor]\nbias = 1.0\n", ["[sensor] bias = 1.0", "force_loop"]),
+]
+
+
+@pytest.mark.parametrize(("text", "words"), CLI_BAD, ids=["non-positive", "length", "bias"])
+def test_the_cli_refuses_bad_actuators_or_bias_in_one_line_exit_2(tmp_path, text, words):
+    from tests.test_cli import _one_line, posforce
+
+    (tmp_path / "scenario.toml").write_text(text, encoding="utf-8")
+    before = sorted(p.name for p in tmp_path.iterdir())
+    proc = posforce("simulate", "--scenario", "scenario.toml", "--out", "out",
+                    cwd=tmp_path, timeout=120)
+    line = _one_line(proc.stderr)
+    assert proc.returncode == 2, proc.stderr
+    for word in words:
+        assert word in line, (word, line)
+    assert proc.stdout == "" and sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_the_cli_refuses_a_bias_when_loop_exact_overrides_the_file(tmp_path):
+    from tests.test_cli import _one_line, posforce
+
+    (tmp_path / "scenario.toml").write_text(
+        "[loop]\nforce_loop = 'sensor'\n[sensor]\nbias = 1.0\n", encoding="utf-8")
+    proc = posforce("simulate", "--scenario", "scenario.toml", "--out", "out", "--loop",
+                    "exact", cwd=tmp_path, timeout=120)
+    line = _one_line(proc.stderr)
+    assert proc.returncode == 2 and "[sensor] bias = [1.0]" in line and "exact" in line, line
+    assert not (tmp_path / "out").exists()
