@@ -20,11 +20,13 @@ from ..errors import RecordingError
 from ..report.summary import format_summary
 from ..simulation.metrics import summarize
 from .schema import (
+    OPTIONAL_VECTOR_ENTITIES,
     SCALAR_ENTITIES,
     TIMELINE,
     VECTOR_ENTITIES,
     WORLD_ENTITIES,
     adaptation_entities,
+    optional_entities,
 )
 
 #: signals rebuilt from the scalar entities: name -> number of columns
@@ -207,7 +209,7 @@ def read_recording(path: str | Path) -> tuple[np.ndarray, dict[str, np.ndarray],
                 cols[col] = column(entity)
         if all(c is not None for c in cols):
             signals[name] = np.hstack(cols)
-    for entity, name in VECTOR_ENTITIES.items():
+    for entity, name in {**VECTOR_ENTITIES, **OPTIONAL_VECTOR_ENTITIES}.items():
         arr = column(entity)
         if arr is not None:
             signals[name] = arr
@@ -230,6 +232,7 @@ def expected_entities(static: dict) -> list[str]:
         [*SCALAR_ENTITIES, *VECTOR_ENTITIES, *WORLD_ENTITIES]
         + ["/meta/parameters", "/meta/scenario", "/meta/static", "/meta/extra"]
         + adaptation_entities(static.get("unknowns") or [])
+        + optional_entities(static)
     )
 
 

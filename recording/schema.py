@@ -24,6 +24,10 @@ Time series (one ``Scalars`` per entity, one row per sample):
 ``/signals/q``, ``/signals/dw``,      the remaining signals of the data contract, whole
 ``/signals/zeta``, ``/signals/zeta_d``,  vectors (several scalars per row); not plotted,
 ``/signals/u_p``                      kept so the recording round-trips every signal
+``/signals/u_cmd``, ``/signals/t_sat``   with actuator limits only (``[actuators]``): the
+                                      commanded torque u_cmd [N m] (``/control/tau_*``
+                                      are the applied torque u) and the time each
+                                      actuator saturated so far [s]
 ====================================  ==========================================
 
 3D scene (world frame, z up, ``ViewCoordinates.RIGHT_HAND_Z_UP``; decimated to at
@@ -101,6 +105,13 @@ VECTOR_ENTITIES: dict[str, str] = {
     "/signals/u_p": "u_p",
 }
 
+#: whole-vector entities a run has only with actuator limits (``[actuators]``): entity
+#: path -> signal
+OPTIONAL_VECTOR_ENTITIES: dict[str, str] = {
+    "/signals/u_cmd": "u_cmd",
+    "/signals/t_sat": "t_sat",
+}
+
 #: the 3D entities
 WORLD_ENTITIES: list[str] = [
     "/world/platform",
@@ -164,6 +175,8 @@ _VECTOR_NAMES = {
     "zeta": ["xi1_x", "xi1_y", "q1"],
     "zeta_d": ["xi1_x_d", "xi1_y_d", "q1_d"],
     "u_p": ["u_p1", "u_p2", "u_p3", "u_p4"],
+    "u_cmd": ["tau_l_cmd", "tau_r_cmd", "tau_1_cmd", "tau_2_cmd"],
+    "t_sat": ["t_sat_l", "t_sat_r", "t_sat_1", "t_sat_2"],
 }
 
 _COLOURS = {
@@ -181,6 +194,7 @@ _COLOURS = {
 _RECORDED = {
     *(name for name, _ in SCALAR_ENTITIES.values()),
     *VECTOR_ENTITIES.values(),
+    *OPTIONAL_VECTOR_ENTITIES.values(),
     *DRAWING_POINTS,
     "a_hat",
 }
@@ -221,6 +235,15 @@ def checked_segment(t, signals: Mapping, t_last: float) -> tuple[np.ndarray, dic
 def adaptation_entities(unknowns) -> list[str]:
     """``/adaptation/<name>_hat`` for each unknown."""
     return [f"/adaptation/{name}_hat" for name in (unknowns or [])]
+
+
+def optional_entities(static: Mapping) -> list[str]:
+    """The optional entities a recording of this static metadata holds (the actuators'
+    with ``[actuators] torque_limit``)."""
+    scenario = static.get("scenario") or {}
+    if (scenario.get("actuators") or {}).get("torque_limit") is not None:
+        return list(OPTIONAL_VECTOR_ENTITIES)
+    return []
 
 
 def entity_paths(unknowns=()) -> list[str]:

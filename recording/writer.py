@@ -55,6 +55,7 @@ from .schema import (
     APPLICATION_ID,
     DRAWING_POINTS,
     FORMAT_VERSION,
+    OPTIONAL_VECTOR_ENTITIES,
     SCALAR_ENTITIES,
     TIMELINE,
     VECTOR_ENTITIES,
@@ -406,6 +407,13 @@ class Recorder:
                 )
         for path, name in VECTOR_ENTITIES.items():
             if name in sig and sig[name].shape[1]:
+                rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=sig[name]))
+        named = self.__dict__.setdefault("_optional_named", set())
+        for path, name in OPTIONAL_VECTOR_ENTITIES.items():  # with actuator limits only
+            if name in sig and sig[name].shape[1]:
+                if path not in named:
+                    rec.log(path, rr.SeriesLines(names=_VECTOR_NAMES[name]), static=True)
+                    named.add(path)
                 rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=sig[name]))
         if all(p in sig for p in DRAWING_POINTS) and "q" in sig:
             self.world.log(self.rec, t, sig)

@@ -19,7 +19,11 @@ SIGNALS: dict[str, tuple[str, str]] = {
     "lambda_d": ("desired force lambda_d", "N"),
     "e_lambda": ("force error lambda_h - lambda_d", "N"),
     "phi": ("holonomic constraint value phi", "m"),
-    "u": ("torques (tau_l, tau_r, tau_1, tau_2)", "N m"),
+    "u": ("torques (tau_l, tau_r, tau_1, tau_2): applied (clipped by the actuators' limits, "
+          "if any)", "N m"),
+    "u_cmd": ("commanded torques (the allocation's (24)), with actuator limits only", "N m"),
+    "t_sat": ("time each actuator saturated so far (|u_cmd| > limit), with actuator limits "
+              "only", "s"),
     "u_p": ("position-control torques u_p of (24)-(25)", "N m"),
     "u_f": ("force-control signal u_f of (26)", "N"),
     "a_hat": ("parameter estimates a_hat (36)", "SI"),
@@ -165,7 +169,14 @@ def summarize(t: np.ndarray, signals: dict[str, np.ndarray], extra: dict | None 
     :data:`NEGATIVE_INTERVALS_LISTED` of them as ``[start, end]``
     (``negative_lambda_h_intervals``), the first one's start and the last one's end
     (``negative_lambda_h_span``), and the most negative value, or the smallest if
-    none is negative (``min_lambda_h``, at ``min_lambda_h_t``).  The final
+    none is negative (``min_lambda_h``, at ``min_lambda_h_t``).  With actuator limits
+    (signals ``u_cmd`` and ``t_sat``, :mod:`posforce.blocks.actuator`) the torque's
+    peaks are the applied torque's; the commanded torque's are
+    ``peak_abs_torque_cmd`` (at ``peak_abs_torque_cmd_t``) and per actuator
+    ``peak_abs_torque_cmd_each`` (at ``peak_abs_torque_cmd_each_t``), and
+    ``saturation_time_each`` is the time each actuator saturated (|u_cmd| > limit;
+    ``t_sat`` at the end, integrated by the solver as a state) and
+    ``saturation_time`` the longest of them.  The final
     ``e_lambda`` is signed.  ``extra`` (wall time, right-hand-side evaluations, ...)
     is appended as given.
     """
@@ -205,6 +216,17 @@ def summarize(t: np.ndarray, signals: dict[str, np.ndarray], extra: dict | None 
         out["peak_abs_torque_t"] = float(times[k])
         out["peak_abs_torque_each"] = [float(v) for v in values]
         out["peak_abs_torque_each_t"] = [float(v) for v in times]
+    if "u_cmd" in signals:
+        values, times = peaks("u_cmd")
+        k = int(np.argmax(values))
+        out["peak_abs_torque_cmd"] = float(values[k])
+        out["peak_abs_torque_cmd_t"] = float(times[k])
+        out["peak_abs_torque_cmd_each"] = [float(v) for v in values]
+        out["peak_abs_torque_cmd_each_t"] = [float(v) for v in times]
+    if "t_sat" in signals and t.size:
+        each = np.asarray(signals["t_sat"], dtype=float)[-1]
+        out["saturation_time_each"] = [float(v) for v in each]
+        out["saturation_time"] = float(each.max())
     if "u_f" in signals:
         values, times = peaks("u_f")
         k = int(np.argmax(values))

@@ -302,3 +302,102 @@ def test_inspect_prints_the_recorded_negative_intervals(tmp_path):
                 "negative_lambda_h_intervals", "negative_lambda_h_span", "min_lambda_h",
                 "min_lambda_h_t"):
         np.testing.assert_allclose(shown[key], run[key], rtol=1e-12, err_msg=key)
+
+
+# ------------------------------------------------------------------ actuator limits
+
+#: limits the paper's nonadaptive loop exceeds on every actuator within 1 s
+LIMITS = np.array([500.0, 500.0, 5.0, 100.0])
+#: the output step of the reference sampling [s]
+FINE_DT = 2e-5
+
+
+def _time_above(t: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """The time each column of ``g`` is positive, ``g`` linearly interpolated between the
+    samples ``t`` (the crossings located on the chords)."""
+    a, b, h = g[:-1], g[1:], np.diff(t)[:, None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f = np.where(a != b, a / (a - b), 0.0)
+    part = np.where((a > 0) & (b > 0), h, np.where(a > 0, f * h, np.where(b > 0, (1 - f) * h,
+                                                                          0.0)))
+    return part.sum(axis=0)
+
+
+def test_the_saturation_time_matches_a_fine_grid_estimate():
+    """The summary's saturation time (the actuator block's t_sat at the end, integrated
+    by CVODES) against the time the commanded torque spends beyond its limit on a 20 us
+    sampling of the same scenario, its crossings located on the chords: within 1e-6 s
+    (3.9e-7 s measured; at rtol 1e-8 the difference falls to 4e-9 s on two actuators,
+    the sampling's own error, 2e-7 s, remains on the others)."""
+    s = replace(paper_scenario(), torque_limit=LIMITS, horizon=1.0)
+    run = simulate(s, "nonadaptive", progress=False)
+    fine = simulate(replace(s, output_dt=FINE_DT), "nonadaptive", progress=False)
+    assert run.status == fine.status == "completed"
+    over = np.abs(fine.signals["u_cmd"]) > LIMITS
+    estimate = _time_above(fine.t, np.abs(fine.signals["u_cmd"]) - LIMITS)
+    crossings = np.count_nonzero(np.diff(over.astype(np.int8), axis=0), axis=0)
+    got = np.asarray(run.summary["saturation_time_each"])
+    assert crossings.sum() >= 8 and np.all(crossings >= 1) and np.all(estimate > 0)
+    assert np.all(np.abs(got - estimate) <= 1e-6), (got, estimate)
+    assert run.summary["saturation_time"] == got.max()
+    # on the run's own 10 ms grid the same estimate is off by far more than that
+    coarse = _time_above(run.t, np.abs(run.signals["u_cmd"]) - LIMITS)
+    assert np.max(np.abs(coarse - estimate)) > 1e-5
+    # t_sat never decreases, never exceeds the time elapsed (to the solver's tolerance: it
+    # is a state; CVODES' atol is 1e-10 here, and steps of -2e-11 are seen)
+    t_sat = run.signals["t_sat"]
+    assert np.all(np.diff(t_sat, axis=0) >= -1e-9) and np.all(t_sat <= run.t[:, None] + 1e-9)
+    # commanded and applied peaks: the applied at most the limit, the commanded beyond it
+    assert np.all(np.asarray(run.summary["peak_abs_torque_each"]) <= LIMITS)
+    assert np.all(np.asarray(run.summary["peak_abs_torque_cmd_each"]) > LIMITS)
+    table = format_summary({"nonadaptive": run.summary})
+    assert f"saturation_time_each ({', '.join(ACTUATORS)}) [s]" in table
+    assert f"peak_abs_torque_cmd_each ({', '.join(ACTUATORS)})" in table
+
+
+def test_without_actuator_limits_the_summary_has_no_saturation_rows():
+    s = replace(paper_scenario(), horizon=0.1)
+    run = simulate(s, "nonadaptive", progress=False)
+    assert "u_cmd" not in run.signals and "t_sat" not in run.signals
+    assert not any(k.startswith(("saturation", "peak_abs_torque_cmd")) for k in run.summary)
+
+
+def test_the_recording_keeps_commanded_and_applied_torque_and_the_saturation(tmp_path):
+    """A run with actuator limits records u_cmd and t_sat beside the applied torque, its
+    limits in the static metadata, and ``inspect`` shows the run's saturation times; a run
+    without limits records neither."""
+    from posforce.recording.reader import check_recording
+
+    (tmp_path / "s.toml").write_text("[simulation]\nhorizon = 0.3\n[actuators]\n"
+                                     "torque_limit = [500, 500, 5, 100]\n")
+    (tmp_path / "free.toml").write_text("[simulation]\nhorizon = 0.1\n")
+    env = dict(os.environ, MPLBACKEND="Agg")
+    runs = {}
+    for name in ("s", "free"):
+        proc = subprocess.run(
+            [sys.executable, "-m", "posforce", "simulate", "--case", "nonadaptive",
+             "--scenario", f"{name}.toml", "--out", name, "--no-figures", "--json"],
+            cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr
+        runs[name] = json.loads(proc.stdout)["nonadaptive"]
+    run = runs["s"]
+    [path] = (tmp_path / "s").glob("*.rrd")
+    t, signals, meta = read_recording(path)
+    assert check_recording(t, signals, meta) == []
+    assert meta["scenario"]["actuators"] == {"torque_limit": [500.0, 500.0, 5.0, 100.0]}
+    assert {"/signals/u_cmd", "/signals/t_sat"} <= set(meta["entities"])
+    over = np.abs(signals["u_cmd"]) > LIMITS
+    assert over.any() and np.array_equal(signals["u"][over],
+                                         (np.sign(signals["u_cmd"]) * LIMITS)[over])
+    np.testing.assert_allclose(signals["t_sat"][-1], run["saturation_time_each"], rtol=1e-12)
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert inspect_main(path, as_json=True) == 0
+    shown = json.loads(buf.getvalue())["summary"]
+    for key in ("saturation_time_each", "saturation_time", "peak_abs_torque_each"):
+        np.testing.assert_allclose(shown[key], run[key], rtol=1e-12, err_msg=key)
+    assert "saturation_time" not in runs["free"]
+    [path] = (tmp_path / "free").glob("*.rrd")
+    t, signals, meta = read_recording(path)
+    assert check_recording(t, signals, meta) == []
+    assert "u_cmd" not in signals and "/signals/u_cmd" not in meta["entities"]
