@@ -18,11 +18,15 @@ carries its points (index, axis values, seed) and the options; the worker builds
 point's scenario from the base, runs it and returns complete rows.
 
 Failures: a point whose run fails or diverges, or whose scenario is invalid, is a
-row with that status and its one-line reason.  A worker that dies while running a
-task makes Dask run the task again on another worker (up to
-``distributed.scheduler.allowed-failures`` times); a task that still kills its
-worker is split into tasks of one point each, and a point that kills its worker
-alone is a failed row "worker died ...".  The rows are appended to the results
+row with that status and its one-line reason.  Each finished row is also logged, as it
+finishes, to the scheduler under the task's key (a Dask event, :func:`run_batch`).  A
+worker that dies while running a task makes Dask run the task again on another worker
+(up to ``distributed.scheduler.allowed-failures`` times); the new run takes the rows
+the dead worker had logged and runs only the points still missing, so a worker's
+death costs only its batch's unfinished points.  A task that still kills its worker
+is split, its unfinished points into tasks of one point each, and a point that kills
+its worker alone is a failed row "worker died ...".  The driver drops a task's events
+from the scheduler once its rows are in.  The rows are appended to the results
 dataset about every second (:mod:`posforce.studies.results`); Ctrl-C stops the sweep
 and keeps every finished row.
 """
@@ -33,6 +37,7 @@ import contextlib
 import logging
 import math
 import os
+import pickle
 import signal
 import socket
 import sys
@@ -191,11 +196,48 @@ def run_point(point: Point, options: PointOptions) -> dict:
     return row
 
 
-def run_batch(points: list[Point], options: PointOptions) -> list[dict]:
+def _worker():
+    """The Dask worker this task runs on, or None outside a worker."""
+    try:
+        from distributed import get_worker
+
+        return get_worker()
+    except (ImportError, ValueError):
+        return None
+
+
+def logged_rows(client, topic: str) -> dict[int, dict]:
+    """The rows logged under ``topic`` (a task's key) so far, by point index: what the
+    runs of that task on workers that died since had finished."""
+    rows = {}
+    for _, blob in client.get_events(topic):
+        with contextlib.suppress(Exception):  # not one of ours: ignored
+            row = pickle.loads(blob)
+            rows[int(row["point"])] = row
+    return rows
+
+
+def run_batch(points: list[Point], options: PointOptions, topic: str | None = None
+              ) -> list[dict]:
     """One task: every point of the batch, each a complete row (a point's own error is its
-    row: status failed and the reason)."""
+    row: status failed and the reason).
+
+    ``topic`` (on a Dask worker): each row is logged to the scheduler under it as soon as
+    it is finished (a Dask event), and the rows logged there already, by an earlier run
+    of the same task on a worker that died, are taken as they are instead of run again.
+    """
+    worker = _worker() if topic else None
+    earlier: dict[int, dict] = {}
+    if worker is not None:
+        from distributed import get_client
+
+        with contextlib.suppress(Exception):  # the events unreadable: run every point
+            earlier = logged_rows(get_client(), topic)
     rows = []
     for point in points:
+        if point.index in earlier:
+            rows.append(earlier[point.index])
+            continue
         row = base_row(point, options)
         try:
             row.update(run_point(point, options))
@@ -204,7 +246,19 @@ def run_batch(points: list[Point], options: PointOptions) -> list[dict]:
         except Exception as exc:  # noqa: BLE001 - a point's own error is its row
             row.update(_failed(_one_line(exc)))
         rows.append(row)
+        if worker is not None:  # sent with the worker's next batch of messages (2 ms)
+            with contextlib.suppress(Exception):  # a row not logged only runs again
+                worker.log_event(topic, pickle.dumps(row, protocol=pickle.HIGHEST_PROTOCOL))
     return rows
+
+
+def _forget_topics(names: list[str], dask_scheduler=None) -> None:
+    """On the scheduler: drop the events of finished tasks (their rows are stored)."""
+    topics = getattr(getattr(dask_scheduler, "_broker", None), "_topics", None)
+    if topics is None:
+        return
+    for name in names:
+        topics.pop(name, None)
 
 
 # ====================================================================== Dask
@@ -563,6 +617,35 @@ def _connect(scheduler: str | None, n_workers: int):
     return client, cluster
 
 
+class _Events:
+    """The events of finished tasks (their rows logged by :func:`run_batch`), dropped from
+    the scheduler in one call at each part file written, so that its memory holds the
+    rows of the tasks in flight only.  If the scheduler refuses the call (it cannot
+    unpickle posforce's function), the events are left there."""
+
+    timeout = "5s"
+
+    def __init__(self, client):
+        self.client = client
+        self.names: list[str] = []
+        self.enabled = True
+
+    def forget(self, *names: str) -> None:
+        self.names.extend(names)
+
+    def drop(self) -> None:
+        if not self.names or not self.enabled:
+            return
+        names, self.names = self.names, []
+        try:
+            self.client.run_on_scheduler(_forget_topics, names,
+                                         callback_timeout=self.timeout)
+        except KeyboardInterrupt:
+            raise
+        except Exception:  # noqa: BLE001 - left on the scheduler: only its memory
+            self.enabled = False
+
+
 class _Batches:
     """The points still to run, handed out in batches (single points first, to time them,
     and single points again for a batch that killed its workers)."""
@@ -637,6 +720,7 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
     bar = Progress(sweep.name, len(points), enabled=progress)
 
     cluster = client = None
+    events = None
     inflight: dict = {}
     runs = out / "runs"
     created = False
@@ -675,6 +759,7 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
         limit = IN_FLIGHT_PER_WORKER * max(outcome.workers, n_workers, 1)
         batches = _Batches(todo, size, max(outcome.workers, 1))
         ac = distributed.as_completed()
+        events = _Events(client)
         failed = store.counts().get("failed", 0)
         running_points = 0
 
@@ -683,8 +768,8 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
             while batches and len(inflight) < limit:
                 indices = batches.take()
                 batch = [points[i] for i in indices]
-                fut = client.submit(run_batch, batch, options, pure=False,
-                                    key=f"posforce-batch-{store.run_id}-{outcome.tasks}")
+                key = f"posforce-batch-{store.run_id}-{outcome.tasks}"
+                fut = client.submit(run_batch, batch, options, key, pure=False, key=key)
                 outcome.tasks += 1
                 inflight[fut] = indices
                 running_points += len(indices)
@@ -702,6 +787,15 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
                     except OSError:
                         row["recording"] = ""
 
+        def salvaged(key: str, indices: list[int]) -> tuple[list[dict], list[int]]:
+            """A failed task's rows its workers logged before they died, and the rest."""
+            try:
+                logged = logged_rows(client, key)
+            except Exception:  # noqa: BLE001 - the events unreadable: none salvaged
+                logged = {}
+            rows = [logged[i] for i in indices if i in logged]
+            return rows, [i for i in indices if i not in logged]
+
         t_submit = time.perf_counter()
         cpu0 = time.process_time()
         submit()
@@ -714,15 +808,18 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
             except KeyboardInterrupt:
                 raise
             except distributed.KilledWorker as exc:
-                if len(indices) > 1:  # run its points one by one: only the culprit fails
-                    batches.retry.extend(indices)
-                    rows = []
+                rows, rest = salvaged(fut.key, indices)
+                if len(indices) > 1:  # its unfinished points one by one: only the culprit
+                    batches.retry.extend(rest)  # fails
                 else:
-                    rows = [{**base_row(points[indices[0]], options),
-                             **_failed(f"worker died running this point ({_one_line(exc)})")}]
+                    rows += [{**base_row(points[i], options),
+                              **_failed(f"worker died running this point ({_one_line(exc)})")}
+                             for i in rest]
             except Exception as exc:  # noqa: BLE001 - the task's own failure: its points fail
-                rows = [{**base_row(points[i], options),
-                         **_failed(f"task failed: {_one_line(exc)}")} for i in indices]
+                rows, rest = salvaged(fut.key, indices)
+                rows += [{**base_row(points[i], options),
+                          **_failed(f"task failed: {_one_line(exc)}")} for i in rest]
+            events.forget(fut.key)
             batches.timed(rows)
             submit()
             for row in rows:
@@ -733,8 +830,10 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
                         on_row(row)
             if store.due():
                 store.flush(finalize)
+                events.drop()
             bar.update(len(store), failed, running_points)
         store.flush(finalize)
+        events.drop()
         outcome.compute_s = time.perf_counter() - t_submit
         outcome.driver_cpu_s = time.process_time() - cpu0
         outcome.batch_size = batches.size
@@ -754,6 +853,9 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
         bar.close()
         for fut in inflight:
             fut.cancel()
+        if events is not None and cluster is None:  # an external scheduler keeps them
+            events.forget(*(fut.key for fut in inflight))
+            events.drop()
         if client is not None:
             with contextlib.suppress(Exception):
                 client.close(timeout=5)

@@ -350,3 +350,84 @@ def test_the_progress_line_shows_points_done_rate_time_left_and_failures():
     assert 20 / 10 < rate < 20 / 0.05 + 1  # 20 points since the first line
     assert " left" in last and "?" not in last
     assert Progress("p", 5, stream=io.StringIO()).enabled is False  # not a terminal
+
+
+KILLED = """\
+name = "killed"
+scenario = "paper"
+cases = ["nonadaptive"]
+seed = 0
+draws = 16
+metrics = ["final_abs_e1", "peak_abs_torque", "rhs_evaluations", "wall_s"]
+batch_size = 8
+
+[set]
+"simulation.horizon" = 2.0
+
+[axes]
+"plant.m2" = {uniform = [16.0, 24.0]}
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+def test_a_worker_killed_mid_batch_costs_only_the_batch_s_unfinished_points(tmp_path):
+    """Two tasks of 8 points on a LocalCluster of 2 worker processes; a worker is SIGKILLed
+    once it has finished 2 points of its task.  Before: Dask ran the whole task again
+    elsewhere (the finished points were computed twice, their rows lost with the dead
+    worker).  Now every row the dead worker finished is stored as it ran there (its pid,
+    its wall time), only the task's other points run again elsewhere, and every point is
+    in the dataset exactly once."""
+    import pickle
+    import threading
+
+    import distributed
+
+    from posforce.studies.execution import run_sweep
+    from posforce.studies.sweepfile import parse_sweep
+
+    sweep = parse_sweep(KILLED, "killed.toml")
+    seen: dict = {}
+
+    def kill_mid_batch(client: distributed.Client, stop: threading.Event) -> None:
+        while not stop.is_set():
+            for topic, events in client.get_events().items():
+                if topic.startswith("posforce-batch-") and len(events) >= 2:
+                    rows = [pickle.loads(blob) for _, blob in events]
+                    pid = int(rows[0]["worker"].rsplit(":", 1)[1])
+                    os.kill(pid, signal.SIGKILL)
+                    seen.update(pid=pid, topic=topic,
+                                rows={r["point_id"]: r["wall_s"] for r in rows})
+                    return
+            time.sleep(0.01)
+
+    stop = threading.Event()
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address="127.0.0.1:0",
+                                  scheduler_kwargs={"dashboard": False},
+                                  silence_logs=50) as cluster, \
+            distributed.Client(cluster) as watcher:
+        killer = threading.Thread(target=kill_mid_batch, args=(watcher, stop), daemon=True)
+        killer.start()
+        try:
+            outcome = run_sweep(sweep, tmp_path / "out", scheduler=cluster.scheduler_address,
+                                progress=False)
+        finally:
+            stop.set()
+            killer.join(timeout=10)
+        left = {topic for topic in watcher.get_events() if topic.startswith("posforce-")}
+    assert seen, "no row of a task was logged while it ran"
+    rows = pq.read_table(tmp_path / "out" / "results").to_pylist()
+    assert sorted(r["point"] for r in rows) == list(range(16))  # every point, exactly once
+    assert all(r["status"] == "completed" for r in rows), [r["reason"] for r in rows]
+    by_id = {r["point_id"]: r for r in rows}
+    dead = f":{seen['pid']}"
+    for point_id, wall in seen["rows"].items():  # kept as the dead worker ran them
+        assert by_id[point_id]["worker"].endswith(dead), by_id[point_id]["worker"]
+        assert by_id[point_id]["wall_s"] == wall
+    killed_batch = {r["point"] for r in rows if r["point_id"] in seen["rows"]}
+    rest = [r for r in rows if r["point"] // 8 == min(killed_batch) // 8
+            and r["point_id"] not in seen["rows"]]
+    assert rest and any(not r["worker"].endswith(dead) for r in rest), \
+        "the task had finished before its worker was killed: nothing was tested"
+    assert outcome.ran == 16
+    assert not left, left  # the finished tasks' events are dropped from the scheduler
