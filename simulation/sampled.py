@@ -1,0 +1,366 @@
+"""Sampled-data control: the controllers act at t_k = k T_s, the torques are held between.
+
+``[control] sample_period = T_s`` (absent: the continuous loop of the paper, unchanged)
+and ``[control] delay = 0 | 1`` (samples of computation delay) make the diagram a
+sampled-data loop (:func:`sampled_blocks`, called by
+:func:`posforce.simulation.diagram.build_diagram`):
+
+* the allocation's torque (24), now the signal ``u_ctrl`` (the controllers' torque
+  from the current state), passes through a zero-order hold
+  (:func:`posforce.blocks.hold.hold`) whose output keeps the allocation's name (``u``, or
+  ``u_cmd`` before an actuator block): the torque is latched at every t_k and held
+  until t_{k+1} (with ``delay = 1`` the torque computed at t_{k-1});
+* the adaptation law (36) is discretized at the samples by forward Euler,
+  a_hat_{k+1} = a_hat_k + T_s (-Gamma Y^T s)(t_k), the projection (if any) clipping
+  a_hat into its bounds after the step (:func:`posforce.blocks.adaptation.euler_step`);
+  a_hat is held between samples.  As T_s -> 0 the sampled loop converges to the
+  continuous one at order 1 (``tests/simulation/test_sampled.py`` fits the order).
+
+The held values and a_hat are states with zero dynamics that only the engine's
+``jump(t, x, theta) -> x+`` changes (:mod:`posforce.simulation.engine`: every block's
+:attr:`~posforce.blocks.ports.Law.jump` with its inputs computed from the state before the
+instant).  Both registers of the hold start at the torque of the initial state (the loop
+at rest at t < 0), so the jump at t_0 = 0 leaves them as they are.
+
+Integration (:class:`SampledStepper`): one Function ``step(x_k, t_k, H_k) -> (x_{k+1}^-,
+x_k^+)`` applies the jump at t_k and integrates the plant with CVODES over [t_k, t_k + H_k]
+(H_k = T_s, the last one up to the horizon), so every sample instant is hit exactly;
+``step.mapaccum(N)`` runs N samples in one C++ call, chunk after chunk (a Ctrl-C is seen
+between chunks; what was integrated before it is kept).
+
+What is recorded: the output grid is left-continuous, a signal at t_k is its value just
+before the instant's resets (at t = 0 the initial state): the held torque on (t_k, t_{k+1}]
+is u_cmd(t_k) (delay 0).  A grid point between two sample instants is integrated from
+the state after the last one.  The peaks (the summary's, over the whole transient) are
+taken over the grid and dense samples: the states on both sides of every sample instant
+(before and after the resets; so the held torque's peak, piecewise constant, is exact),
+those that raise a running peak being kept; inside a sample interval, where the signals
+are smooth, the extrema of the cubic Hermite interpolant of m, dm/dt at the interval's
+ends (for the intervals whose ends come within 5 % of a running peak) are located and
+refined by integrating to them, as on the continuous loop
+(:mod:`posforce.simulation.runner`).  A sign change of the contact force lambda_h
+across an instant's resets is kept as the two one-sided samples at t_k (the
+negative-contact interval starts or ends exactly there); one inside an interval is
+located as on the continuous loop.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import tempfile
+import threading
+
+import casadi as ca
+import numpy as np
+
+from ..blocks.hold import DELAYS, hold
+from ..blocks.ports import block, vec
+from ..errors import IntegrationError
+from .evaluate import CompiledDiagram
+
+#: the name of the controllers' (continuous) torque in a sampled-data diagram
+CONTROL_SIGNAL = "u_ctrl"
+#: samples one chunk (one C++ call) integrates at most, and at least
+CHUNK_SAMPLES = (64, 1024)
+#: the wall time a chunk aims at (chunks grow below, shrink above) [s]
+CHUNK_WALL_S = 0.05
+#: a grid time within this fraction of T_s from a sample instant is that instant
+COINCIDE = 1e-9
+
+
+def sampled_blocks(blocks: list, delay: int) -> list:
+    """The blocks of a sampled-data loop from those of the continuous one: the
+    allocation's output renamed :data:`CONTROL_SIGNAL` and a hold (``delay`` samples of
+    computation delay) from it to the allocation's former output.  (The adaptation
+    block of a sampled-data loop is built as such:
+    ``adaptation_law(..., sample_period=T_s)``.)"""
+    if delay not in DELAYS:
+        raise ValueError(f"[control] delay = {delay!r}: must be one of {DELAYS}")
+    out = []
+    for b in blocks:
+        if b.name == "allocation":
+            base = b.output_labels[0].split("[")[0]
+            n = b.noutputs
+            out.append(block(b.law, name=b.name, inputs=list(b.input_labels),
+                             outputs=vec(CONTROL_SIGNAL, n), params=dict(b.params),
+                             feedthrough=True))
+            out.append(hold(n, delay, inputs=CONTROL_SIGNAL, outputs=base))
+        else:
+            out.append(b)
+    if not any(s.name == "hold" for s in out):
+        raise ValueError("sampled-data loop: the diagram has no allocation block to hold")
+    return out
+
+
+def initial_registers(system, x0: np.ndarray) -> np.ndarray:
+    """``x0`` with the hold's registers at the controllers' torque of the initial state."""
+    compiled = CompiledDiagram(system)
+    y = compiled.outputs(0.0, x0)
+    idx = compiled.signal_index()
+    x0 = np.asarray(x0, dtype=float).copy()
+    u0 = y[idx[CONTROL_SIGNAL]]
+    for b in compiled.blocks:
+        if b["name"] == "hold":
+            n = u0.size
+            for j in range(b["x"].start, b["x"].stop, n):
+                x0[j:j + n] = u0
+    return x0
+
+
+def sample_instants(sample_period: float, horizon: float) -> np.ndarray:
+    """t_k = k T_s up to the horizon (the last one at the horizon if it is not one)."""
+    n = int(np.floor(horizon / sample_period * (1 + 1e-12)))
+    t = np.arange(n + 1) * sample_period
+    if horizon - t[-1] > COINCIDE * sample_period:
+        t = np.append(t, horizon)
+    else:
+        t[-1] = horizon
+    return t
+
+
+class SampledStepper:
+    """The sampled-data loop integrated chunk by chunk (see the module docstring), with
+    the interface of the runner's CVODES stepper: ``advance(t_stop)`` returns the new grid
+    points (times, states) and the dense samples of the peaks (times, states)."""
+
+    def __init__(self, engine, scenario, x0: np.ndarray, grid: np.ndarray, method: str,
+                 auto: bool):
+        from .runner import CVODES, _CvodesStepper
+
+        if engine is None or method not in CVODES:
+            raise IntegrationError(
+                f"[control] sample_period = {scenario.sample_period!r} needs the compiled "
+                f"engine and CVODES ([simulation] method = \"auto\" or cvodes-*), not "
+                f"{method} on the {'compiled' if engine is not None else 'python'} engine")
+        # the continuous stepper's integration, peak tracking, location and refinement,
+        # used inside sample intervals (where the loop is continuous)
+        self.inner = _CvodesStepper(engine, scenario, x0, grid, method, auto)
+        self.engine = engine
+        self.grid = grid
+        self.T_s = float(scenario.sample_period)
+        self.instants = sample_instants(self.T_s, float(scenario.horizon))
+        self.x = np.asarray(x0, dtype=float).copy()
+        self.k = 0  # the next sample instant to apply
+        self.gi = 1  # the next grid point to produce
+        self.t = 0.0
+        self.done = self.instants.size <= 1
+        self.samples = CHUNK_SAMPLES[0]
+        self.nfev = 0
+        self._maps: dict[int, ca.Function] = {}
+        self.integrator = _interval_integrator(engine, self.inner.method, self.inner.rtol,
+                                               self.inner.atol)
+        X = ca.MX.sym("x", engine.nx)
+        tk, H = ca.MX.sym("t_k"), ca.MX.sym("H")
+        theta = ca.MX.sym("theta", engine.layout.size)
+        xj = engine.fn["jump"](tk, X, theta)
+        xe = self.integrator(x0=xj, p=ca.vertcat(theta, tk, H))["xf"]
+        self.step = ca.Function("sampled_step", [X, tk, H, theta], [xe, xj],
+                                ["x", "t_k", "H", "theta"], ["x_end", "x_jump"])
+        # the sample period in theta is the scenario's (a sweep may change the scenario
+        # of an engine built before)
+        self.theta = np.asarray(engine.theta, dtype=float).copy()
+        if "sample_period" in engine.layout.slices:
+            self.theta[engine.layout.slices["sample_period"]] = self.T_s
+
+    @property
+    def peaks(self):
+        return self.inner.peaks
+
+    def reached(self) -> float:
+        return self.t
+
+    def load(self) -> None:
+        """Nothing to load: the library is loaded when the engine is built."""
+
+    def _mapped(self, n: int) -> ca.Function:
+        if n not in self._maps:
+            self._maps[n] = self.step.mapaccum("sampled_steps", n)
+        return self._maps[n]
+
+    def _run(self, k0: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The states after the resets at t_k0..t_{k0+n-1} and before those at
+        t_{k0+1}..t_{k0+n}, (n, nx) each."""
+        from .runner import _cvodes_failure
+
+        t = self.instants
+        tk = t[k0:k0 + n]
+        H = t[k0 + 1:k0 + n + 1] - tk
+        with _quiet_failure() as failed:
+            try:
+                xe, xj = self._mapped(n)(self.x, tk[None, :], H[None, :], self.theta)
+            except RuntimeError as exc:
+                failed()
+                err = _cvodes_failure(exc, float(tk[0]), self.inner.name)
+                if isinstance(err, KeyboardInterrupt):
+                    raise err from None
+                raise type(err)(f"{err} (in the sample intervals from t = {tk[0]:.6g} s "
+                                f"to {tk[-1] + H[-1]:.6g} s)") from None
+        return np.asarray(xj).T, np.asarray(xe).T
+
+    def advance(self, t_stop: float):
+        import time
+
+        from .runner import MAX_STATE
+
+        t = self.instants
+        k0 = self.k
+        # whole sample intervals up to t_stop (at least one)
+        k_stop = int(np.searchsorted(t, t_stop - COINCIDE * self.T_s, side="left"))
+        n = max(1, min(self.samples, k_stop - k0, t.size - 1 - k0))
+        wall = time.perf_counter()
+        xj, xe = self._run(k0, n)
+        wall = time.perf_counter() - wall
+        bad = ~np.isfinite(xe).all(axis=1) | (np.abs(xe) > MAX_STATE).any(axis=1)
+        if np.any(bad):
+            first = int(np.argmax(bad))
+            raise IntegrationError(f"the state diverged at t = {t[k0 + first + 1]:.4g} s "
+                                   f"(|x| > {MAX_STATE:g})")
+        t_a, t_b = t[k0:k0 + n], t[k0 + 1:k0 + n + 1]
+        grid_t, grid_x = self._grid(t_a, t_b, xj, xe)
+        dense_t, dense_x, dense_o = self._dense(t_a, t_b, xj, xe, grid_t, grid_x)
+        self.x = xe[-1].copy()
+        self.k = k0 + n
+        self.t = float(t[self.k])
+        self.done = self.k >= t.size - 1
+        if wall < 0.5 * CHUNK_WALL_S:
+            self.samples = min(2 * self.samples, CHUNK_SAMPLES[1])
+        elif wall > 2 * CHUNK_WALL_S:
+            self.samples = max(self.samples // 2, CHUNK_SAMPLES[0])
+        order = np.lexsort((dense_o, dense_t))
+        return (grid_t, grid_x), (dense_t[order], dense_x[order])
+
+    def _grid(self, t_a, t_b, xj, xe) -> tuple[np.ndarray, np.ndarray]:
+        """The output grid's points in (t_a[0], t_b[-1]]: the state before the resets at a
+        sample instant, else integrated from the state after the last one."""
+        grid = self.grid
+        hi = int(np.searchsorted(grid, t_b[-1] + COINCIDE * self.T_s, side="right"))
+        pts = grid[self.gi:hi]
+        self.gi = hi
+        if pts.size == 0:
+            return pts.copy(), np.zeros((0, self.x.size))
+        out = np.empty((pts.size, self.x.size))
+        # the interval (t_a[i], t_b[i]] of every point
+        i = np.clip(np.searchsorted(t_b, pts - COINCIDE * self.T_s, side="left"), 0,
+                    t_b.size - 1)
+        at_end = np.abs(pts - t_b[i]) <= COINCIDE * self.T_s
+        out[at_end] = xe[i[at_end]]
+        for j in np.flatnonzero(~at_end):
+            ii = i[j]
+            h = float(pts[j] - t_a[ii])
+            out[j] = self.inner._integrate(float(t_a[ii]), h, (1.0,), xj[ii])[-1]
+        pts = pts.copy()
+        pts[at_end] = t_b[i[at_end]]
+        return pts, out
+
+    def _dense(self, t_a, t_b, xj, xe, grid_t, grid_x):
+        """The peaks' dense samples of a chunk (see the module docstring): times, states
+        and an order key (0 before an instant's resets, 1 after, 0.5 inside an interval)."""
+        eng, tracker = self.engine, self.inner.peaks
+        n = t_a.size
+        # the one-sided samples in time order: t_k after the resets, t_{k+1} before them
+        seq_t = np.empty(2 * n)
+        seq_t[0::2], seq_t[1::2] = t_a, t_b
+        seq_x = np.empty((2 * n, self.x.size))
+        seq_x[0::2], seq_x[1::2] = xj, xe
+        seq_o = np.tile([1.0, 0.0], n)
+        if grid_t.size:
+            tracker.record(eng.monitored(grid_t, grid_x))
+        m = eng.monitored(seq_t, seq_x)
+        samples, around = tracker.candidates(m)
+        keep = set(samples)
+        out_t, out_x, out_o = [], [], []
+        # the contact force's sign changes: across an instant's resets both sides, inside
+        # an interval located as on the continuous loop
+        sl = tracker.slices["lambda_h"]
+        if sl.stop > sl.start:
+            lam = m[:, sl.start]
+            neg = np.isfinite(lam) & (lam < 0)
+            change = np.flatnonzero(neg[:-1] != neg[1:])
+            for c in change:
+                if c % 2 == 1:  # t_{k+1} before -> t_{k+1} after: at the instant
+                    keep.update((int(c), int(c) + 1))
+            for i in np.flatnonzero(neg[0::2] != neg[1::2]):
+                pair = slice(2 * i, 2 * i + 2)
+                for tc, xc in self.inner._crossings(seq_t[pair], seq_x[pair], m[pair]):
+                    out_t.append(tc)
+                    out_x.append(xc)
+                    out_o.append(0.5)
+        # extrema inside the intervals next to the samples near a running peak
+        intervals = sorted({j // 2 for j in around})
+        if intervals:
+            ends = np.array([e for i in intervals for e in (2 * i, 2 * i + 1)])
+            nm, nmd = eng.monitor(seq_t[ends], seq_x[ends])
+            located = self.inner._locate(seq_t[ends], nm, nmd,
+                                         list(range(0, ends.size, 2)))
+            for tstar, j, col in located:
+                a, b = ends[j], ends[j + 1]
+                ts, xs = self.inner._refine(float(seq_t[a]), seq_x[a], float(seq_t[b]),
+                                            seq_x[b], tstar, col)
+                out_t.append(ts)
+                out_x.append(xs)
+                out_o.append(0.5)
+        idx = sorted(keep)
+        dt = np.concatenate([seq_t[idx], np.asarray(out_t, dtype=float)])
+        dx = np.concatenate([seq_x[idx], np.asarray(out_x, dtype=float).reshape(-1,
+                                                                                self.x.size)])
+        do = np.concatenate([seq_o[idx], np.asarray(out_o, dtype=float)])
+        if dt.size:
+            tracker.record(eng.monitored(dt, dx))
+        self.nfev = self.inner.nfev
+        return dt, dx, do
+
+
+@contextlib.contextmanager
+def _quiet_failure():
+    """CasADi prints the inputs of every nested Function whose evaluation fails (the
+    interval's integrator, the step, the mapped steps) on the process' stderr before it
+    raises; on the main thread that text is caught here and dropped when the call
+    failed (the run's failure is one line), else passed on as it was.  Other threads
+    (a sweep's workers) share the file descriptor and are left alone."""
+    flag = []
+    if threading.current_thread() is not threading.main_thread():
+        yield lambda: flag.append(True)
+        return
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as buf:
+        os.dup2(buf.fileno(), 2)
+        try:
+            yield lambda: flag.append(True)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            if not flag:
+                buf.seek(0)
+                text = buf.read()
+                if text:
+                    os.write(2, text)
+
+
+def _interval_integrator(engine, method: str, rtol: float, atol: float) -> ca.Function:
+    """CVODES over one sample interval [t_k, t_k + H] in the normalized time
+    tau = (t - t_k) / H, ``p = (theta, t_k, H)``, the output at tau = 1: the engine's
+    integrator (:meth:`posforce.simulation.engine.Engine.integrator`) but for Adams'
+    functional iteration (no Jacobian: CVODES restarts at every sample instant, where a
+    Newton iteration would set up its Jacobian again; the loop between two instants is
+    the continuous one, which ``method = "auto"`` integrates with Adams as non-stiff)."""
+    from .runner import MAX_STEPS_PER_CHUNK
+
+    opts = {"abstol": atol, "reltol": rtol, "max_num_steps": MAX_STEPS_PER_CHUNK,
+            "linear_multistep_method": method, "show_eval_warnings": False,
+            "disable_internal_warnings": True}
+    if method == "adams":
+        opts["nonlinear_solver_iteration"] = "functional"
+    T, X = ca.MX.sym("tau"), ca.MX.sym("x", engine.nx)
+    P = ca.MX.sym("p", engine.layout.size + 2)
+    n = engine.layout.size
+    theta, t0, H = P[:n], P[n], P[n + 1]
+    ode = H * engine.fn["rhs"](t0 + H * T, X, theta)
+    return ca.integrator("cvodes_sample", "cvodes", {"t": T, "x": X, "p": P, "ode": ode},
+                         0.0, [1.0], opts)
+
+
+__all__ = ["CHUNK_SAMPLES", "CONTROL_SIGNAL", "SampledStepper", "initial_registers",
+           "sample_instants", "sampled_blocks"]
