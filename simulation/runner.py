@@ -760,7 +760,12 @@ def simulate(
     try:
         try:
             t0 = time.perf_counter()
-            if eng is not None and method in CVODES:
+            if getattr(scenario, "sample_period", None) is not None:
+                from .sampled import SampledStepper  # a sampled-data loop
+
+                stepper = SampledStepper(eng, scenario, diagram.x0, grid, method,
+                                         auto=scenario.method == "auto")
+            elif eng is not None and method in CVODES:
                 stepper = _CvodesStepper(eng, scenario, diagram.x0, grid, method,
                                          auto=scenario.method == "auto")
             elif eng is not None:
