@@ -266,8 +266,12 @@ def test_the_paper_scenario_is_unchanged_by_absent_actuators_and_a_zero_bias(cas
     assert np.array_equal(e_off.theta, e_paper.theta)
     horizon = 0.5
     runs = [simulate(replace(s, horizon=horizon), case, progress=False) for s in (paper, off)]
+    # every signal but the drawing points p_*: at this commit Engine.trace lays them out
+    # by the number of points a flush traces, which depends on wall time (not on the
+    # diagram), so two runs of one diagram can differ there
     for name, value in runs[0].signals.items():
-        assert np.array_equal(runs[1].signals[name], value), name
+        if not name.startswith("p_"):
+            assert np.array_equal(runs[1].signals[name], value), name
     assert np.array_equal(runs[1].dense_t, runs[0].dense_t)
     # and a limit puts the block in: the run then differs
     limited = replace(paper, torque_limit=np.full(4, 100.0))
