@@ -10,6 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from posforce.studies import results
+from tests.processes import python_sigint
 
 SCHEMA = pa.schema([("point", pa.int64()), ("point_id", pa.string()),
                     ("status", pa.string()), ("final_abs_e1", pa.float64())])
@@ -25,32 +26,52 @@ def _store(tmp_path, **kw) -> results.ResultStore:
     return store
 
 
-def test_a_ctrl_c_during_the_write_of_a_part_leaves_the_part_whole(tmp_path, monkeypatch):
-    # Python's own SIGINT handling, installed anew at the OS level: in the whole suite this
-    # test did not see its Ctrl-C in 3 of 4 runs (never alone or in partial runs, where
-    # Python's view of the handler was its default throughout): a library loaded by an
-    # earlier test can install an OS-level handler of its own, which Python's
-    # signal.getsignal does not show
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    store = _store(tmp_path)
-    store.add(_row(0))
-    store.flush()
+def _write_interrupted_by_ctrl_c(monkeypatch) -> None:
+    """``pq.write_table`` as the store calls it, with a Ctrl-C sent to this process first
+    (it arrives while the part is being written)."""
     real = results.pq.write_table
 
     def interrupted_write(table, where, **kw):
-        os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C arrives while the part is written
+        os.kill(os.getpid(), signal.SIGINT)
         real(table, where, **kw)
 
     monkeypatch.setattr(results.pq, "write_table", interrupted_write)
+
+
+def test_a_ctrl_c_during_the_write_of_a_part_leaves_the_part_whole(tmp_path, monkeypatch):
+    store = _store(tmp_path)
+    store.add(_row(0))
+    store.flush()
     store.add(_row(1))
-    with pytest.raises(KeyboardInterrupt):
-        store.flush()
-    monkeypatch.undo()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # Python's own SIGINT handler: pytest started in the background by a shell without job
+    # control (`cmd &` in a script) inherits SIGINT ignored, and then this test's Ctrl-C
+    # never arrived (the suite's "no KeyboardInterrupt" in 3 of 4 full runs)
+    with python_sigint():
+        _write_interrupted_by_ctrl_c(monkeypatch)
+        with pytest.raises(KeyboardInterrupt):
+            store.flush()
+        monkeypatch.undo()
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     on_disk = pq.read_table(store.path).to_pylist()
     assert len(on_disk) == len(store) == 2 and not store.pending
     assert [r["point_id"] for r in on_disk] == ["p0", "p1"]
     assert not [p for p in store.path.iterdir() if p.name.startswith(".")]  # no temporary
+
+
+def test_a_process_that_ignores_sigint_writes_its_part_and_keeps_ignoring_it(tmp_path,
+                                                                            monkeypatch):
+    # a sweep started in the background with SIGINT ignored: the store holds nothing back
+    # (someone else's disposition is left alone), the Ctrl-C is ignored, the part written
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        store = _store(tmp_path)
+        store.add(_row(0))
+        _write_interrupted_by_ctrl_c(monkeypatch)
+        assert store.flush() == 1
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, previous if previous is not None else signal.SIG_DFL)
+    assert [r["point_id"] for r in pq.read_table(store.path).to_pylist()] == ["p0"]
 
 
 def test_parts_are_appended_never_rewritten_and_read_as_one_table(tmp_path):
