@@ -431,3 +431,45 @@ def test_a_worker_killed_mid_batch_costs_only_the_batch_s_unfinished_points(tmp_
         "the task had finished before its worker was killed: nothing was tested"
     assert outcome.ran == 16
     assert not left, left  # the finished tasks' events are dropped from the scheduler
+
+
+STRUCTURES = """\
+name = "structures"
+scenario = "paper"
+cases = ["nonadaptive"]
+metrics = ["final_abs_e1", "rhs_evaluations"]
+
+[set]
+"simulation.horizon" = 0.2
+
+[axes]
+"loop.force_loop" = ["exact", "sensor"]
+"plant.m2" = [20.0, 21.0, 22.0]
+"""
+
+
+@pytest.mark.xfail(strict=True, reason="issue 20 item 4 needs a change in simulation/: "
+                   "simulate() builds the diagram's engine (SX composition, Jacobian, "
+                   "library lookup) anew for every point")
+def test_a_batch_over_a_structure_axis_builds_each_structure_s_engine_once(monkeypatch):
+    """A task of 6 points over 2 structures (the force loop) and 3 plant masses: the engine
+    of each structure is built at most once, the other points of that structure reuse it
+    with their own parameter values (and their rows are those of a fresh engine)."""
+    from posforce.simulation import engine
+    from posforce.studies.execution import options_for, run_batch
+    from posforce.studies.sweepfile import parse_sweep, sweep_points
+
+    points = sweep_points(parse_sweep(STRUCTURES, "structures.toml"))
+    assert len(points) == 6 and len(points.structures()) == 2
+    builds = []
+    real = engine.Engine.__init__
+
+    def counting(self, diagram, *args, **kwargs):
+        builds.append(diagram.scenario.force_loop)
+        real(self, diagram, *args, **kwargs)
+
+    monkeypatch.setattr(engine.Engine, "__init__", counting)
+    rows = run_batch([points[i] for i in range(len(points))], options_for(points, ["b"]))
+    assert [r["status"] for r in rows] == ["completed"] * 6, [r["reason"] for r in rows]
+    assert len({r["final_abs_e1"] for r in rows}) == 6  # each point its own parameters
+    assert len(builds) == len(set(builds)) <= 2, builds
