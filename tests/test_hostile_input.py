@@ -21,7 +21,8 @@ import pytest
 
 from posforce.recording.paths import partial_path
 from posforce.recording.reader import read_recording
-from tests.test_cli import _children, _env, _one_line, posforce
+from tests.processes import recording_command
+from tests.test_cli import _env, _one_line, posforce
 
 DATA = Path(__file__).resolve().parent / "data"
 SHORT = "[simulation]\nhorizon = 0.5\n"
@@ -193,34 +194,10 @@ def test_a_snapshot_into_a_directory_is_refused_before_rendering(tmp_path):
 @pytest.mark.parametrize("how", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
 def test_a_killed_command_leaves_a_quiet_recording_process_and_a_readable_file(tmp_path, how):
     # the recording process printed a BrokenPipeError traceback
-    shutil.copy(DATA / "interrupt.toml", tmp_path / "interrupt.toml")
-    path = tmp_path / "out" / "adaptive.rrd"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "posforce", "simulate", "--scenario", "interrupt.toml",
-         "--case", "adaptive", "--out", "out", "--no-figures"],
-        cwd=tmp_path, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-        text=True, start_new_session=True)
-    children: list[int] = []
-    try:
-        deadline = time.monotonic() + 300  # a guard against a hang, not a speed target
-        while not (partial_path(path).exists() and partial_path(path).stat().st_size > 0):
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline, "no recording in time"
-            time.sleep(0.02)
-        children = _children(proc.pid)
-        assert children, "no recording process"
-        time.sleep(0.3)
-        os.kill(proc.pid, how)
-        _, stderr = proc.communicate(timeout=120)  # the child shares the pipe: its end too
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        for c in children:
-            try:
-                os.kill(c, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
+    with recording_command(tmp_path, env=_env()) as run:
+        os.kill(run.proc.pid, how)
+        _, stderr = run.proc.communicate(timeout=120)  # the child shares the pipe: its end too
+    path = run.path
     assert "Traceback" not in stderr and "Error" not in stderr, stderr
     t, _, _ = read_recording(path)  # closed and renamed by the recording process
     assert t.size > 1

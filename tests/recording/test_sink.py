@@ -15,12 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from posforce.recording.paths import partial_path
 from posforce.recording.reader import read_recording
 from posforce.recording.sink import _HEADER, RecordingProcess, serve
 from posforce.recording.writer import open_recording
 from tests.doubles import synthetic_run
-from tests.test_cli import _children
+from tests.processes import recording_command, wait_until_ended
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "tests" / "data"
@@ -32,14 +31,6 @@ def _frames(*messages) -> bytes:
         data = pickle.dumps(m)
         out += _HEADER.pack(len(data)) + data
     return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
 def test_the_recording_process_writes_the_file_the_in_process_recorder_writes(tmp_path):
@@ -135,35 +126,11 @@ def test_the_command_imports_neither_rerun_nor_pandas_when_it_records(tmp_path):
 
 def test_a_command_killed_outright_leaves_its_recording_closed_by_the_recording_process(
         tmp_path):
-    shutil.copy(DATA / "interrupt.toml", tmp_path / "interrupt.toml")
-    path = tmp_path / "out" / "adaptive.rrd"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "posforce", "simulate", "--scenario", "interrupt.toml",
-         "--case", "adaptive", "--out", "out", "--no-figures"],
-        cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-        start_new_session=True)
-    children: list[int] = []
-    try:
-        deadline = time.monotonic() + 300  # a guard against a hang, not a speed target
-        while not (partial_path(path).exists() and partial_path(path).stat().st_size > 0):
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline, "no recording in time"
-            time.sleep(0.02)
-        children = _children(proc.pid)
-        assert children, "no recording process"
-        time.sleep(0.3)
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait()
-        while any(_alive(c) for c in children):
-            assert time.monotonic() < deadline, "the recording process did not end"
-            time.sleep(0.02)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        for c in children:
-            if _alive(c):
-                os.kill(c, signal.SIGKILL)
+    with recording_command(tmp_path) as run:
+        os.kill(run.proc.pid, signal.SIGKILL)
+        run.proc.wait()
+        wait_until_ended(run.children, "the recording process")
+    path = run.path
     t, signals, meta = read_recording(path)
     assert t.size > 1 and t[0] == 0.0 and np.all(np.diff(t) > 0)
     for name in ("e", "e_lambda", "phi", "a_hat", "V"):
