@@ -28,7 +28,7 @@ from ..blocks.position import position_controller
 from ..blocks.reference import reference
 from ..blocks.sensor import force_sensor
 from ..derivation import ModelInputs, NumericModel, numeric_model
-from .scenario import Scenario
+from .scenario import DEFAULT_TIME_CONSTANT, Scenario
 
 CASES = ("nonadaptive", "adaptive")
 
@@ -103,7 +103,8 @@ def build_diagram(scenario: Scenario, case: str = "nonadaptive",
         contact_force(k),
     ]
     if limited:
-        blocks.append(actuators(scenario.torque_limit))
+        blocks.append(actuators(scenario.torque_limit, scenario.rate_limit,
+                                scenario.actuator_time_constant or DEFAULT_TIME_CONSTANT))
     if loop == "sensor":
         blocks.append(force_sensor(k, scenario.sensor_tau, bias=bias))
     if adaptive:
@@ -135,5 +136,16 @@ def build_diagram(scenario: Scenario, case: str = "nonadaptive",
             x0[off:off + na] = scenario.a_hat0_ratio * a_true
         elif sys.name == "sensor":
             x0[off:off + k] = np.atleast_1d(g.lambda_d)
+    if limited and scenario.rate_limit is not None:
+        # a rate-limited actuator starts at the clipped command of t = 0 (which does not
+        # depend on the actuators' states)
+        from .evaluate import CompiledDiagram
+
+        c = CompiledDiagram(system)
+        u_cmd = c.outputs(0.0, x0)[c.signal_index()["u_cmd"]]
+        limit = np.asarray(scenario.torque_limit, dtype=float)
+        for sys, off in zip(system.syslist, system.state_offset, strict=True):
+            if sys.name == "actuators":
+                x0[off:off + 4] = np.clip(u_cmd, -limit, limit)
     return Diagram(system=system, x0=x0, model=true_model, case=case, scenario=scenario,
                    a_true=a_true, outlist=outlist, controller_model=model)

@@ -16,7 +16,7 @@ Scenario files are TOML::
     [adaptation]  unknowns, a_hat0_ratio, projection
     [loop]        force_loop, sensor_tau
     [sensor]      bias
-    [actuators]   torque_limit
+    [actuators]   torque_limit, rate_limit, time_constant
     [simulation]  horizon, rtol, atol, method, segments, output_dt
 
 Missing tables and keys take the defaults of the dataclasses below.  A gain is a
@@ -32,7 +32,11 @@ n_zeta components).
 ``[actuators] torque_limit`` (absent by default: no limits) is the motors' torque limit
 tau_max [N m], a number for all four actuators or a list of four in the order of u
 (tau_l, tau_r, tau_1, tau_2), each positive: the plant gets the allocation's torque
-clipped to [-tau_max, tau_max] (:mod:`posforce.blocks.actuator`).  ``[sensor] bias``
+clipped to [-tau_max, tau_max] (:mod:`posforce.blocks.actuator`); with
+``rate_limit`` R [N m/s] (a number or four, positive; needs ``torque_limit``) the
+applied torque is a state following the clipped command as a first-order lag of
+``time_constant`` T_a [s] (default :data:`DEFAULT_TIME_CONSTANT` with a rate limit,
+given only with one) whose rate is bounded by R.  ``[sensor] bias``
 (0 by default; a number or k numbers [N]) is added to the force sensor's reading; it
 needs the sensor loop (``[loop] force_loop = "sensor"``: the exact loop has no sensor).
 
@@ -162,6 +166,10 @@ class Scenario:
     #: the actuators' torque limits tau_max [N m], (4,) in the order of u; None: no limits
     #: (no actuator block in the diagram)
     torque_limit: np.ndarray | None = None
+    #: their slew-rate limits R [N m/s], (4,) (None: no rate limit) and the time constant
+    #: T_a [s] of the applied torque's lag (None without a rate limit)
+    rate_limit: np.ndarray | None = None
+    actuator_time_constant: float | None = None
     #: solver
     horizon: float = 20.0
     rtol: float = 1e-6
@@ -195,7 +203,7 @@ TABLES: dict[str, tuple[str, ...]] = {
     "adaptation": ("unknowns", "a_hat0_ratio", "projection"),
     "loop": ("force_loop", "sensor_tau"),
     "sensor": ("bias",),
-    "actuators": ("torque_limit",),
+    "actuators": ("torque_limit", "rate_limit", "time_constant"),
     "simulation": ("horizon", "rtol", "atol", "method", "segments", "output_dt", "engine"),
 }
 TOP_LEVEL_KEYS: tuple[str, ...] = ("name",)
@@ -209,6 +217,8 @@ COORDINATES: tuple[str, ...] = ("x", "y", "theta", "phi_l", "phi_r", "q1", "q2")
 MANIPULATOR_COORDINATES: tuple[str, ...] = ("q1", "q2")
 N_W = 4  # w = (xi_1, q_r)
 N_U = 4  # u = (tau_l, tau_r, tau_1, tau_2)
+#: the time constant T_a of a rate-limited actuator's torque lag when none is given [s]
+DEFAULT_TIME_CONSTANT = 1e-3
 #: function names allowed in a constraint expression (as SymPy reads them)
 _FUNCTIONS = frozenset({
     "sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh",
@@ -619,6 +629,21 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", source_text: str =
         if not np.all(torque_limit > 0):
             raise reader.fail(f"{reader.where('actuators', 'torque_limit', value)}: "
                               "must be positive")
+    rate_limit = time_constant = None
+    if tact.get("rate_limit") is not None and tact.get("rate_limit") is not False:
+        value = tact["rate_limit"]
+        rate_limit = reader.vector("actuators", "rate_limit", value, N_U, scalar_ok=True)
+        if not np.all(rate_limit > 0):
+            raise reader.fail(f"{reader.where('actuators', 'rate_limit', value)}: "
+                              "must be positive")
+        if torque_limit is None:
+            raise reader.fail(f"{reader.where('actuators', 'rate_limit', value)}: needs "
+                              "[actuators] torque_limit")
+        time_constant = reader.positive("actuators", "time_constant",
+                                        tact.get("time_constant", DEFAULT_TIME_CONSTANT))
+    elif tact.get("time_constant") is not None:
+        raise reader.fail(f"{reader.where('actuators', 'time_constant', tact['time_constant'])}"
+                          ": needs [actuators] rate_limit (the lag is the rate limit's model)")
 
     # ---------------------------------------------------------- [simulation]
     ts = tables.get("simulation", {})
@@ -646,7 +671,8 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", source_text: str =
         q0=q0, dq0=dq0, on_constraint=on_constraint, unknowns=unknowns,
         a_hat0_ratio=ratio, projection=projection,
         force_loop=force_loop, sensor_tau=sensor_tau, sensor_bias=sensor_bias,
-        torque_limit=torque_limit, horizon=horizon, rtol=rtol,
+        torque_limit=torque_limit, rate_limit=rate_limit,
+        actuator_time_constant=time_constant, horizon=horizon, rtol=rtol,
         atol=atol, method=method, segments=segments, output_dt=output_dt, engine=engine,
         source_text=source_text,
     )
@@ -739,6 +765,20 @@ def _check_devices(s: Scenario, reader: _Reader) -> None:
             raise reader.fail(f"{where('actuators', 'torque_limit', shown)}: must be finite")
         if not np.all(arr > 0):
             raise reader.fail(f"{where('actuators', 'torque_limit', shown)}: must be positive")
+    if s.rate_limit is not None:
+        value = s.rate_limit
+        arr = np.asarray(value, dtype=float) if _is_numeric(value) else None
+        shown = _plain(value)
+        if arr is None or arr.shape != (N_U,) or not np.all(np.isfinite(arr)) or not np.all(
+                arr > 0):
+            raise reader.fail(f"{where('actuators', 'rate_limit', shown)}: expected "
+                              f"{N_U} positive numbers or one")
+        if s.torque_limit is None:
+            raise reader.fail(f"{where('actuators', 'rate_limit', shown)}: needs "
+                              "[actuators] torque_limit")
+        T = s.actuator_time_constant
+        if T is not None and not (_is_number(T) and math.isfinite(T) and T > 0):
+            raise reader.fail(f"{where('actuators', 'time_constant', T)}: must be positive")
     value = s.sensor_bias
     arr = np.asarray(value, dtype=float) if _is_numeric(value) else None
     shown = _plain(value)
@@ -1017,7 +1057,8 @@ def scenario_to_dict(s: Scenario) -> dict:
 
     Gains are full matrices (lists of lists), vectors lists; ``[initial] q`` is
     None for the default initial state and ``[adaptation] projection`` is None for
-    the law as printed; ``[actuators] torque_limit`` is None without limits.
+    the law as printed; ``[actuators] torque_limit`` is None without limits,
+    ``rate_limit`` and ``time_constant`` None without a rate limit.
     ``scenario_from_dict`` reads it back (the constraint
     ``phi`` is always a list here; ``source_text`` is kept as a top-level key).
     """
@@ -1041,7 +1082,11 @@ def scenario_to_dict(s: Scenario) -> dict:
         "loop": {"force_loop": s.force_loop, "sensor_tau": float(s.sensor_tau)},
         "sensor": {"bias": _plain(np.asarray(s.sensor_bias, dtype=float))},
         "actuators": {"torque_limit": None if s.torque_limit is None
-                      else _plain(np.asarray(s.torque_limit, dtype=float))},
+                      else _plain(np.asarray(s.torque_limit, dtype=float)),
+                      "rate_limit": None if s.rate_limit is None
+                      else _plain(np.asarray(s.rate_limit, dtype=float)),
+                      "time_constant": None if s.actuator_time_constant is None
+                      else float(s.actuator_time_constant)},
         "simulation": {
             "horizon": float(s.horizon), "rtol": float(s.rtol), "atol": float(s.atol),
             "method": s.method, "segments": int(s.segments), "output_dt": float(s.output_dt),

@@ -384,7 +384,7 @@ def test_the_recording_keeps_commanded_and_applied_torque_and_the_saturation(tmp
     [path] = (tmp_path / "s").glob("*.rrd")
     t, signals, meta = read_recording(path)
     assert check_recording(t, signals, meta) == []
-    assert meta["scenario"]["actuators"] == {"torque_limit": [500.0, 500.0, 5.0, 100.0]}
+    assert meta["scenario"]["actuators"]["torque_limit"] == [500.0, 500.0, 5.0, 100.0]
     assert {"/signals/u_cmd", "/signals/t_sat"} <= set(meta["entities"])
     over = np.abs(signals["u_cmd"]) > LIMITS
     assert over.any() and np.array_equal(signals["u"][over],

@@ -502,7 +502,8 @@ def test_actuator_limits_and_a_sensor_bias_are_read_and_round_trip():
     np.testing.assert_array_equal(s.torque_limit, [10.0, 20.5, 30.0, 40.0])
     np.testing.assert_array_equal(s.sensor_bias, [-0.25])
     record = json.loads(json.dumps(scenario_to_dict(s)))
-    assert record["actuators"] == {"torque_limit": [10.0, 20.5, 30.0, 40.0]}
+    assert record["actuators"] == {"torque_limit": [10.0, 20.5, 30.0, 40.0],
+                                   "rate_limit": None, "time_constant": None}
     assert record["sensor"] == {"bias": [-0.25]}
     assert scenario_from_dict(record) == s
     assert scenario_from_dict(record) != replace(s, torque_limit=np.array([10, 20.5, 30, 41.0]))
@@ -512,7 +513,7 @@ def test_actuator_limits_and_a_sensor_bias_are_read_and_round_trip():
     for text in ("", "[actuators]\n", "[actuators]\ntorque_limit = false\n"):
         off = parse_scenario(text, "off.toml")
         assert off.torque_limit is None and off == Scenario()
-        assert scenario_to_dict(off)["actuators"] == {"torque_limit": None}
+        assert scenario_to_dict(off)["actuators"]["torque_limit"] is None
         np.testing.assert_array_equal(off.sensor_bias, [0.0])
 
 
@@ -540,7 +541,7 @@ DEVICE_BAD = [
     ("[actuators]\ntorque_limit = 'strong'",
      r"\[actuators\] torque_limit = 'strong': expected a list of 4"),
     ("[actuators]\ntorque_limit = inf", r"\[actuators\] torque_limit = inf: must be finite"),
-    ("[actuators]\nrate_limit = 3.0", r"unknown key \[actuators\] rate_limit"),
+    ("[actuators]\nslew = 3.0", r"unknown key \[actuators\] slew"),
     ("[sensor]\nbias = 0.5",
      r"\[sensor\] bias = 0\.5: needs \[loop\] force_loop = \"sensor\""),
     ("[loop]\nforce_loop = 'sensor'\n[sensor]\nbias = [1.0, 2.0]",
@@ -604,3 +605,37 @@ def test_the_cli_refuses_a_bias_when_loop_exact_overrides_the_file(tmp_path):
     line = _one_line(proc.stderr)
     assert proc.returncode == 2 and "[sensor] bias = [1.0]" in line and "exact" in line, line
     assert not (tmp_path / "out").exists()
+
+
+def test_a_rate_limit_is_read_with_its_time_constant_and_round_trips():
+    s = parse_scenario("[actuators]\ntorque_limit = 50\nrate_limit = [1e3, 2e3, 3e3, 4e3]\n",
+                       "rate.toml")
+    np.testing.assert_array_equal(s.rate_limit, [1e3, 2e3, 3e3, 4e3])
+    assert s.actuator_time_constant == 1e-3  # DEFAULT_TIME_CONSTANT, recorded as such
+    record = json.loads(json.dumps(scenario_to_dict(s)))
+    assert record["actuators"] == {"torque_limit": [50.0] * 4,
+                                   "rate_limit": [1e3, 2e3, 3e3, 4e3], "time_constant": 1e-3}
+    assert scenario_from_dict(record) == s
+    t = parse_scenario("[actuators]\ntorque_limit = 50\nrate_limit = 10\ntime_constant = 0.02",
+                       "rate.toml")
+    assert t.actuator_time_constant == 0.02 and t != s
+    off = scenario_to_dict(Scenario())["actuators"]
+    assert off == {"torque_limit": None, "rate_limit": None, "time_constant": None}
+
+
+@pytest.mark.parametrize(("text", "pattern"), [
+    ("[actuators]\ntorque_limit = 5\nrate_limit = 0",
+     r"\[actuators\] rate_limit = 0: must be positive"),
+    ("[actuators]\ntorque_limit = 5\nrate_limit = [1.0, 2.0]",
+     r"\[actuators\] rate_limit = \[1\.0, 2\.0\]: expected a list of 4"),
+    ("[actuators]\nrate_limit = 100.0", r"\[actuators\] rate_limit = 100\.0: needs "
+     r"\[actuators\] torque_limit"),
+    ("[actuators]\ntorque_limit = 5\nrate_limit = 10\ntime_constant = -1",
+     r"\[actuators\] time_constant = -1: must be positive"),
+    ("[actuators]\ntorque_limit = 5\ntime_constant = 0.01",
+     r"\[actuators\] time_constant = 0\.01: needs \[actuators\] rate_limit"),
+])
+def test_bad_rate_limits_raise_one_line_naming_the_key(text, pattern):
+    with pytest.raises(ScenarioError, match=pattern) as info:
+        parse_scenario(text, "bad.toml")
+    assert "\n" not in str(info.value)
