@@ -28,6 +28,7 @@ from ..blocks.position import position_controller
 from ..blocks.reference import reference
 from ..blocks.sensor import force_sensor
 from ..derivation import ModelInputs, NumericModel, numeric_model
+from .sampled import initial_registers, sampled_blocks
 from .scenario import DEFAULT_TIME_CONSTANT, Scenario
 
 CASES = ("nonadaptive", "adaptive")
@@ -112,12 +113,15 @@ def build_diagram(scenario: Scenario, case: str = "nonadaptive",
         if scenario.projection is not None:
             lo, hi = scenario.projection
             proj = (lo * a_true, hi * a_true)
-        blocks.append(adaptation_law(na, as_matrix(g.Gamma, na), proj))
+        blocks.append(adaptation_law(na, as_matrix(g.Gamma, na), proj,
+                                     sample_period=scenario.sample_period))
     outlist = (vec("q", 7) + vec("dw", 4) + vec("e", 3) + vec("lambda_h", k) + vec("u", 4)
                + vec("u_f", k) + (vec("a_hat", na) if adaptive else [])
                + (vec("u_cmd", 4) + vec("t_sat", 4) if limited else []))
     # the outputs carry the signal names (system.output_labels: 'q[0]', ..., 'e[0]', ...),
     # so input_output_response(...).outputs can be indexed by name (output_index)
+    if scenario.sample_period is not None:  # a sampled-data loop: the torque held
+        blocks = sampled_blocks(blocks, scenario.delay)
     system = ct.interconnect(blocks, inplist=[], outlist=outlist, outputs=outlist,
                              name=f"posforce_{case}", check_unused=False)
     # initial state: the plant's, then the adaptation's and sensor's
@@ -136,6 +140,8 @@ def build_diagram(scenario: Scenario, case: str = "nonadaptive",
             x0[off:off + na] = scenario.a_hat0_ratio * a_true
         elif sys.name == "sensor":
             x0[off:off + k] = np.atleast_1d(g.lambda_d)
+    if scenario.sample_period is not None:  # the hold's registers: the torque of t = 0
+        x0 = initial_registers(system, x0)
     if limited and scenario.rate_limit is not None:
         # a rate-limited actuator starts at the clipped command of t = 0 (which does not
         # depend on the actuators' states)

@@ -17,6 +17,7 @@ Scenario files are TOML::
     [loop]        force_loop, sensor_tau
     [sensor]      bias
     [actuators]   torque_limit, rate_limit, time_constant
+    [control]     sample_period, delay
     [simulation]  horizon, rtol, atol, method, segments, output_dt
 
 Missing tables and keys take the defaults of the dataclasses below.  A gain is a
@@ -39,6 +40,11 @@ applied torque is a state following the clipped command as a first-order lag of
 given only with one) whose rate is bounded by R.  ``[sensor] bias``
 (0 by default; a number or k numbers [N]) is added to the force sensor's reading; it
 needs the sensor loop (``[loop] force_loop = "sensor"``: the exact loop has no sensor).
+
+``[control] sample_period`` (absent by default: the continuous loop) is T_s [s] of a
+sampled-data loop, 0 < T_s <= horizon: the controllers and the adaptation law act at
+t_k = k T_s and the torques are held in between (:mod:`posforce.simulation.sampled`);
+``[control] delay`` (0 by default) is 0 or 1 sample of computation delay.
 
 ``[params]`` is the model the controllers use; ``[plant]`` (empty by default)
 gives the true plant's physical parameters where they differ from it (a
@@ -170,6 +176,10 @@ class Scenario:
     #: T_a [s] of the applied torque's lag (None without a rate limit)
     rate_limit: np.ndarray | None = None
     actuator_time_constant: float | None = None
+    #: sampled-data control: the sample period T_s [s] (None: the continuous loop) and the
+    #: computation delay in samples (0 or 1)
+    sample_period: float | None = None
+    delay: int = 0
     #: solver
     horizon: float = 20.0
     rtol: float = 1e-6
@@ -204,6 +214,7 @@ TABLES: dict[str, tuple[str, ...]] = {
     "loop": ("force_loop", "sensor_tau"),
     "sensor": ("bias",),
     "actuators": ("torque_limit", "rate_limit", "time_constant"),
+    "control": ("sample_period", "delay"),
     "simulation": ("horizon", "rtol", "atol", "method", "segments", "output_dt", "engine"),
 }
 TOP_LEVEL_KEYS: tuple[str, ...] = ("name",)
@@ -648,6 +659,13 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", source_text: str =
     # ---------------------------------------------------------- [simulation]
     ts = tables.get("simulation", {})
     horizon = reader.positive("simulation", "horizon", ts.get("horizon", base.horizon))
+
+    # ---------------------------------------------------------- [control]
+    tcl = tables.get("control", {})
+    sample_period = base.sample_period
+    if tcl.get("sample_period") is not None and tcl.get("sample_period") is not False:
+        sample_period = reader.number("control", "sample_period", tcl["sample_period"])
+    delay = tcl.get("delay", base.delay)
     rtol = reader.positive("simulation", "rtol", ts.get("rtol", base.rtol))
     atol = reader.positive("simulation", "atol", ts.get("atol", base.atol))
     method = reader.choice("simulation", "method", ts.get("method", base.method), METHODS)
@@ -672,7 +690,8 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", source_text: str =
         a_hat0_ratio=ratio, projection=projection,
         force_loop=force_loop, sensor_tau=sensor_tau, sensor_bias=sensor_bias,
         torque_limit=torque_limit, rate_limit=rate_limit,
-        actuator_time_constant=time_constant, horizon=horizon, rtol=rtol,
+        actuator_time_constant=time_constant, sample_period=sample_period, delay=delay,
+        horizon=horizon, rtol=rtol,
         atol=atol, method=method, segments=segments, output_dt=output_dt, engine=engine,
         source_text=source_text,
     )
@@ -738,6 +757,7 @@ def _check_limits(s: Scenario, reader: _Reader) -> None:
         raise reader.fail(f"{where('simulation', 'segments', s.segments)}: exceeds the "
                           f"limit of {MAX_SEGMENTS} segments")
     _check_devices(s, reader)
+    _check_control(s, reader)
     memory = _memory_bytes()
     need = samples * BYTES_PER_SAMPLE
     if memory is not None and need > memory // 2:
@@ -790,6 +810,41 @@ def _check_devices(s: Scenario, reader: _Reader) -> None:
     if np.any(arr != 0) and s.force_loop != "sensor":
         raise reader.fail(f"{where('sensor', 'bias', shown)}: needs [loop] force_loop = "
                           f"\"sensor\" (the {s.force_loop} loop has no force sensor)")
+
+
+#: the most sample instants (horizon / sample_period) one sampled-data run may ask for
+MAX_SAMPLE_INSTANTS = 10_000_000
+
+
+def _check_control(s: Scenario, reader: _Reader) -> None:
+    """``[control]``: a sample period in (0, horizon] (at most
+    :data:`MAX_SAMPLE_INSTANTS` instants), a delay of 0 or 1 sample, for a scenario read
+    from a file and one changed in Python."""
+    where = reader.where
+    T = s.sample_period
+    if T is not None:
+        if not _is_number(T) or not math.isfinite(float(T)):
+            raise reader.fail(f"{where('control', 'sample_period', T)}: expected a finite "
+                              "number")
+        if T <= 0:
+            raise reader.fail(f"{where('control', 'sample_period', T)}: must be positive")
+        if T > s.horizon:
+            raise reader.fail(f"{where('control', 'sample_period', T)}: exceeds the horizon "
+                              f"{s.horizon!r}")
+        if s.horizon / T > MAX_SAMPLE_INSTANTS:
+            raise reader.fail(f"{where('control', 'sample_period', T)}: "
+                              f"{_count(int(s.horizon / T))} sample instants exceed the "
+                              f"limit of {MAX_SAMPLE_INSTANTS}")
+        if s.engine != "compiled" or not (s.method == "auto" or s.method.startswith("cvodes")):
+            raise reader.fail(f"{where('control', 'sample_period', T)}: needs [simulation] "
+                              f"engine = \"compiled\" and method = \"auto\" or cvodes-* "
+                              f"(not {s.engine!r}, {s.method!r})")
+    d = s.delay
+    if not isinstance(d, int) or isinstance(d, bool) or d not in (0, 1):
+        raise reader.fail(f"{where('control', 'delay', d)}: expected 0 or 1 (samples of "
+                          "computation delay)")
+    if d and T is None:
+        raise reader.fail(f"{where('control', 'delay', d)}: needs [control] sample_period")
 
 
 def _is_numeric(value) -> bool:
@@ -1081,6 +1136,8 @@ def scenario_to_dict(s: Scenario) -> dict:
         },
         "loop": {"force_loop": s.force_loop, "sensor_tau": float(s.sensor_tau)},
         "sensor": {"bias": _plain(np.asarray(s.sensor_bias, dtype=float))},
+        "control": {"sample_period": None if s.sample_period is None
+                    else float(s.sample_period), "delay": int(s.delay)},
         "actuators": {"torque_limit": None if s.torque_limit is None
                       else _plain(np.asarray(s.torque_limit, dtype=float)),
                       "rate_limit": None if s.rate_limit is None
