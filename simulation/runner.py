@@ -765,6 +765,7 @@ def simulate(
 
                 stepper = SampledStepper(eng, scenario, diagram.x0, grid, method,
                                          auto=scenario.method == "auto")
+                method = stepper.name  # "auto": Adams (functional iteration) per sample
             elif eng is not None and method in CVODES:
                 stepper = _CvodesStepper(eng, scenario, diagram.x0, grid, method,
                                          auto=scenario.method == "auto")
