@@ -62,10 +62,9 @@ from .evaluate import CompiledDiagram
 
 #: the name of the controllers' (continuous) torque in a sampled-data diagram
 CONTROL_SIGNAL = "u_ctrl"
-#: samples one chunk (one C++ call) integrates at most, and at least
-CHUNK_SAMPLES = (64, 1024)
-#: the wall time a chunk aims at (chunks grow below, shrink above) [s]
-CHUNK_WALL_S = 0.05
+#: samples the first chunk (one C++ call) integrates, and the most a chunk does (they
+#: double from the first)
+CHUNK_SAMPLES = (16, 1024)
 #: a grid time within this fraction of T_s from a sample instant is that instant
 COINCIDE = 1e-9
 
@@ -127,18 +126,21 @@ class SampledStepper:
 
     def __init__(self, engine, scenario, x0: np.ndarray, grid: np.ndarray, method: str,
                  auto: bool):
-        from .runner import CVODES, _CvodesStepper
+        from .runner import AUTO_TOLERANCE_FACTOR, CVODES, _PeakTracker
 
         if engine is None or method not in CVODES:
             raise IntegrationError(
                 f"[control] sample_period = {scenario.sample_period!r} needs the compiled "
                 f"engine and CVODES ([simulation] method = \"auto\" or cvodes-*), not "
                 f"{method} on the {'compiled' if engine is not None else 'python'} engine")
-        # the continuous stepper's integration, peak tracking, location and refinement,
-        # used inside sample intervals (where the loop is continuous)
-        self.inner = _CvodesStepper(engine, scenario, x0, grid, method, auto)
         self.engine = engine
         self.grid = grid
+        # "auto": Adams' functional iteration in every case (CVODES restarts at every
+        # sample instant, where BDF's Newton iteration would set up its Jacobian again;
+        # within one sample interval the step is bounded by T_s)
+        self.name = method = "cvodes-adams" if auto else method
+        scale = AUTO_TOLERANCE_FACTOR if auto else 1.0
+        self.rtol, self.atol = float(scenario.rtol) * scale, float(scenario.atol) * scale
         self.T_s = float(scenario.sample_period)
         self.instants = sample_instants(self.T_s, float(scenario.horizon))
         self.x = np.asarray(x0, dtype=float).copy()
@@ -147,10 +149,12 @@ class SampledStepper:
         self.t = 0.0
         self.done = self.instants.size <= 1
         self.samples = CHUNK_SAMPLES[0]
+        #: right-hand-side evaluations of the single integrations (grid points between
+        #: instants, located extrema and crossings); the mapped per-sample steps' own are
+        #: not available from CasADi's map
         self.nfev = 0
         self._maps: dict[int, ca.Function] = {}
-        self.integrator = _interval_integrator(engine, self.inner.method, self.inner.rtol,
-                                               self.inner.atol)
+        self.integrator = _interval_integrator(engine, CVODES[method], self.rtol, self.atol)
         X = ca.MX.sym("x", engine.nx)
         tk, H = ca.MX.sym("t_k"), ca.MX.sym("H")
         theta = ca.MX.sym("theta", engine.layout.size)
@@ -163,10 +167,8 @@ class SampledStepper:
         self.theta = np.asarray(engine.theta, dtype=float).copy()
         if "sample_period" in engine.layout.slices:
             self.theta[engine.layout.slices["sample_period"]] = self.T_s
-
-    @property
-    def peaks(self):
-        return self.inner.peaks
+        self.peaks = _PeakTracker(engine)
+        self.peaks.record(engine.monitored(np.zeros(1), self.x[None, :]))
 
     def reached(self) -> float:
         return self.t
@@ -179,11 +181,18 @@ class SampledStepper:
             self._maps[n] = self.step.mapaccum("sampled_steps", n)
         return self._maps[n]
 
+    def _failure(self, exc: RuntimeError, t0: float, t1: float) -> BaseException:
+        from .runner import _cvodes_failure
+
+        err = _cvodes_failure(exc, t0, self.name)
+        if isinstance(err, KeyboardInterrupt):
+            return err
+        return type(err)(f"{err} (in the sample intervals from t = {t0:.6g} s to "
+                         f"{t1:.6g} s)")
+
     def _run(self, k0: int, n: int) -> tuple[np.ndarray, np.ndarray]:
         """The states after the resets at t_k0..t_{k0+n-1} and before those at
         t_{k0+1}..t_{k0+n}, (n, nx) each."""
-        from .runner import _cvodes_failure
-
         t = self.instants
         tk = t[k0:k0 + n]
         H = t[k0 + 1:k0 + n + 1] - tk
@@ -192,26 +201,34 @@ class SampledStepper:
                 xe, xj = self._mapped(n)(self.x, tk[None, :], H[None, :], self.theta)
             except RuntimeError as exc:
                 failed()
-                err = _cvodes_failure(exc, float(tk[0]), self.inner.name)
-                if isinstance(err, KeyboardInterrupt):
-                    raise err from None
-                raise type(err)(f"{err} (in the sample intervals from t = {tk[0]:.6g} s "
-                                f"to {tk[-1] + H[-1]:.6g} s)") from None
+                raise self._failure(exc, float(tk[0]), float(tk[-1] + H[-1])) from None
         return np.asarray(xj).T, np.asarray(xe).T
 
-    def advance(self, t_stop: float):
-        import time
+    def _to(self, t_a: float, x_a: np.ndarray, t: float) -> np.ndarray:
+        """The state at ``t`` in a sample interval from the state ``x_a`` after the resets
+        at its start ``t_a`` (the continuous loop, integrated by the interval's CVODES)."""
+        if t <= t_a:
+            return np.asarray(x_a, dtype=float).copy()
+        with _quiet_failure() as failed:
+            try:
+                out = self.integrator(x0=x_a, p=np.concatenate([self.theta, [t_a, t - t_a]]))
+            except RuntimeError as exc:
+                failed()
+                raise self._failure(exc, t_a, t) from None
+        self.nfev += int(self.integrator.stats().get("nfevals", 0))
+        return np.asarray(out["xf"]).ravel()
 
+    def advance(self, t_stop: float):
         from .runner import MAX_STATE
 
         t = self.instants
         k0 = self.k
-        # whole sample intervals up to t_stop (at least one)
+        # whole sample intervals up to t_stop (at least one); the chunks grow to
+        # CHUNK_SAMPLES[1] by a rule of their own (not by wall time: a rerun is the same)
         k_stop = int(np.searchsorted(t, t_stop - COINCIDE * self.T_s, side="left"))
         n = max(1, min(self.samples, k_stop - k0, t.size - 1 - k0))
-        wall = time.perf_counter()
+        self.samples = min(2 * self.samples, CHUNK_SAMPLES[1])
         xj, xe = self._run(k0, n)
-        wall = time.perf_counter() - wall
         bad = ~np.isfinite(xe).all(axis=1) | (np.abs(xe) > MAX_STATE).any(axis=1)
         if np.any(bad):
             first = int(np.argmax(bad))
@@ -224,10 +241,6 @@ class SampledStepper:
         self.k = k0 + n
         self.t = float(t[self.k])
         self.done = self.k >= t.size - 1
-        if wall < 0.5 * CHUNK_WALL_S:
-            self.samples = min(2 * self.samples, CHUNK_SAMPLES[1])
-        elif wall > 2 * CHUNK_WALL_S:
-            self.samples = max(self.samples // 2, CHUNK_SAMPLES[0])
         order = np.lexsort((dense_o, dense_t))
         return (grid_t, grid_x), (dense_t[order], dense_x[order])
 
@@ -236,28 +249,27 @@ class SampledStepper:
         sample instant, else integrated from the state after the last one."""
         grid = self.grid
         hi = int(np.searchsorted(grid, t_b[-1] + COINCIDE * self.T_s, side="right"))
-        pts = grid[self.gi:hi]
+        pts = grid[self.gi:hi].copy()
         self.gi = hi
         if pts.size == 0:
-            return pts.copy(), np.zeros((0, self.x.size))
+            return pts, np.zeros((0, self.x.size))
         out = np.empty((pts.size, self.x.size))
         # the interval (t_a[i], t_b[i]] of every point
         i = np.clip(np.searchsorted(t_b, pts - COINCIDE * self.T_s, side="left"), 0,
                     t_b.size - 1)
         at_end = np.abs(pts - t_b[i]) <= COINCIDE * self.T_s
         out[at_end] = xe[i[at_end]]
-        for j in np.flatnonzero(~at_end):
-            ii = i[j]
-            h = float(pts[j] - t_a[ii])
-            out[j] = self.inner._integrate(float(t_a[ii]), h, (1.0,), xj[ii])[-1]
-        pts = pts.copy()
         pts[at_end] = t_b[i[at_end]]
+        for j in np.flatnonzero(~at_end):
+            out[j] = self._to(float(t_a[i[j]]), xj[i[j]], float(pts[j]))
         return pts, out
 
     def _dense(self, t_a, t_b, xj, xe, grid_t, grid_x):
         """The peaks' dense samples of a chunk (see the module docstring): times, states
         and an order key (0 before an instant's resets, 1 after, 0.5 inside an interval)."""
-        eng, tracker = self.engine, self.inner.peaks
+        from .runner import _Hermite
+
+        eng, tracker = self.engine, self.peaks
         n = t_a.size
         # the one-sided samples in time order: t_k after the resets, t_{k+1} before them
         seq_t = np.empty(2 * n)
@@ -270,45 +282,64 @@ class SampledStepper:
         m = eng.monitored(seq_t, seq_x)
         samples, around = tracker.candidates(m)
         keep = set(samples)
-        out_t, out_x, out_o = [], [], []
-        # the contact force's sign changes: across an instant's resets both sides, inside
-        # an interval located as on the continuous loop
+        found: list[tuple[int, float]] = []  # (interval, instant) to integrate to
         sl = tracker.slices["lambda_h"]
-        if sl.stop > sl.start:
-            lam = m[:, sl.start]
+        lam_col = sl.start if sl.stop > sl.start else None
+        crossing = []
+        if lam_col is not None:
+            lam = m[:, lam_col]
             neg = np.isfinite(lam) & (lam < 0)
-            change = np.flatnonzero(neg[:-1] != neg[1:])
-            for c in change:
-                if c % 2 == 1:  # t_{k+1} before -> t_{k+1} after: at the instant
+            # across an instant's resets: both sides (the interval starts or ends there)
+            for c in np.flatnonzero(neg[:-1] != neg[1:]):
+                if c % 2 == 1:
                     keep.update((int(c), int(c) + 1))
-            for i in np.flatnonzero(neg[0::2] != neg[1::2]):
-                pair = slice(2 * i, 2 * i + 2)
-                for tc, xc in self.inner._crossings(seq_t[pair], seq_x[pair], m[pair]):
-                    out_t.append(tc)
-                    out_x.append(xc)
-                    out_o.append(0.5)
-        # extrema inside the intervals next to the samples near a running peak
-        intervals = sorted({j // 2 for j in around})
+            crossing = np.flatnonzero(neg[0::2] != neg[1::2]).tolist()
+        # inside the intervals: the extrema near a running peak and the contact force's
+        # crossings, from the cubic Hermite interpolants of m, dm/dt at the interval's ends
+        intervals = sorted({j // 2 for j in around} | set(crossing))
         if intervals:
             ends = np.array([e for i in intervals for e in (2 * i, 2 * i + 1)])
             nm, nmd = eng.monitor(seq_t[ends], seq_x[ends])
-            located = self.inner._locate(seq_t[ends], nm, nmd,
-                                         list(range(0, ends.size, 2)))
-            for tstar, j, col in located:
-                a, b = ends[j], ends[j + 1]
-                ts, xs = self.inner._refine(float(seq_t[a]), seq_x[a], float(seq_t[b]),
-                                            seq_x[b], tstar, col)
-                out_t.append(ts)
-                out_x.append(xs)
-                out_o.append(0.5)
+            ivals, cols, tstar, value = _Hermite.extrema(seq_t[ends], nm, nmd)
+            inside = ivals % 2 == 0  # (after t_k, before t_{k+1}); not across an instant
+            ivals, cols, tstar, value = (v[inside] for v in (ivals, cols, tstar, value))
+            for sign in (1.0, -1.0):
+                if sign > 0:
+                    score = np.where(tracker.signed[cols], value, np.abs(value))
+                    up = score > tracker.hi[cols]
+                else:
+                    score = np.where(tracker.signed[cols], -value, -np.inf)
+                    up = score > -tracker.lo[cols]
+                for col in np.unique(cols[up]):
+                    sel = np.flatnonzero(up & (cols == col))
+                    best = sel[np.argmax(score[sel])]
+                    found.append((intervals[ivals[best] // 2], float(tstar[best])))
+            if lam_col is not None:
+                for i in crossing:
+                    r = intervals.index(i)
+                    a, b = 2 * r, 2 * r + 1
+                    h = t_b[i] - t_a[i]
+                    y0, y1 = nm[a, lam_col], nm[b, lam_col]
+                    d0, d1 = nmd[a, lam_col] * h, nmd[b, lam_col] * h
+                    roots = np.roots([2 * (y0 - y1) + d0 + d1, 3 * (y1 - y0) - 2 * d0 - d1,
+                                      d0, y0])
+                    roots = np.sort(roots[np.abs(roots.imag) <= 1e-9].real)
+                    roots = roots[(roots > 0) & (roots < 1)]
+                    if roots.size == 0:
+                        roots = np.array([y0 / (y0 - y1)])  # linear
+                    keep.update((2 * i, 2 * i + 1))
+                    found.extend((i, float(t_a[i] + v * h)) for v in roots)
+        out_t, out_x = [], []
+        for i, ts in sorted(set(found)):
+            out_t.append(ts)
+            out_x.append(self._to(float(t_a[i]), xj[i], ts))
         idx = sorted(keep)
         dt = np.concatenate([seq_t[idx], np.asarray(out_t, dtype=float)])
         dx = np.concatenate([seq_x[idx], np.asarray(out_x, dtype=float).reshape(-1,
                                                                                 self.x.size)])
-        do = np.concatenate([seq_o[idx], np.asarray(out_o, dtype=float)])
+        do = np.concatenate([seq_o[idx], np.full(len(out_t), 0.5)])
         if dt.size:
             tracker.record(eng.monitored(dt, dx))
-        self.nfev = self.inner.nfev
         return dt, dx, do
 
 
@@ -342,10 +373,8 @@ def _quiet_failure():
 def _interval_integrator(engine, method: str, rtol: float, atol: float) -> ca.Function:
     """CVODES over one sample interval [t_k, t_k + H] in the normalized time
     tau = (t - t_k) / H, ``p = (theta, t_k, H)``, the output at tau = 1: the engine's
-    integrator (:meth:`posforce.simulation.engine.Engine.integrator`) but for Adams'
-    functional iteration (no Jacobian: CVODES restarts at every sample instant, where a
-    Newton iteration would set up its Jacobian again; the loop between two instants is
-    the continuous one, which ``method = "auto"`` integrates with Adams as non-stiff)."""
+    integrator (:meth:`posforce.simulation.engine.Engine.integrator`) but with Adams'
+    functional iteration (no Jacobian) for ``method = "adams"``."""
     from .runner import MAX_STEPS_PER_CHUNK
 
     opts = {"abstol": atol, "reltol": rtol, "max_num_steps": MAX_STEPS_PER_CHUNK,

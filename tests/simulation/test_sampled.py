@@ -1,0 +1,289 @@
+"""Sampled-data control (posforce.simulation.sampled, posforce.blocks.hold).
+
+As the sample period T_s shrinks the sampled loop converges to the continuous one at
+order 1 (the order fitted over four periods, for the states and for the estimate
+stepped by forward Euler); the held torque is constant between sample instants and is
+the controllers' torque of the state at the last instant (one instant earlier with a
+delay of one sample); the summary's torque peak is the largest held value even on a
+coarse output grid; bad [control] input is one line, exit 2, nothing written; the
+paper's scenario has no hold, no jump and runs on the continuous stepper.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from posforce.blocks.adaptation import adaptation_law, euler_step
+from posforce.blocks.hold import held_jump, hold
+from posforce.errors import ScenarioError
+from posforce.simulation import runner
+from posforce.simulation.diagram import build_diagram
+from posforce.simulation.engine import Engine
+from posforce.simulation.runner import simulate
+from posforce.simulation.sampled import CONTROL_SIGNAL, SampledStepper, sample_instants
+from posforce.simulation.scenario import (
+    TABLES,
+    check_limits,
+    paper_scenario,
+    scenario_from_dict,
+    scenario_to_dict,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+PERIODS = np.array([2e-3, 1e-3, 5e-4, 2.5e-4])
+
+
+def _short(**changes):
+    return replace(paper_scenario(), horizon=0.4, output_dt=0.02, rtol=1e-8, atol=1e-10,
+                   **changes)
+
+
+def _slope(periods, errors) -> float:
+    return float(np.polyfit(np.log(periods), np.log(errors), 1)[0])
+
+
+# ------------------------------------------------------------------ convergence
+@pytest.mark.parametrize("case", ["nonadaptive", "adaptive"])
+def test_the_sampled_loop_converges_to_the_continuous_one_at_order_one(case):
+    # the adaptive case with a small Gamma, so that a_hat moves freely over the window
+    # (the paper's Gamma = 1000 drives b_hat through zero within 10 ms, where any
+    # sampled loop diverges: tests/simulation/test_sampled.py::test_paper_adaptive...)
+    s = _short()
+    if case == "adaptive":
+        s = replace(s, gains=replace(s.gains, Gamma=np.array([[0.1]])), a_hat0_ratio=0.9)
+    ref = simulate(s, case, progress=False)
+    assert ref.status == "completed"
+    err, err_a = [], []
+    for T in PERIODS:
+        r = simulate(replace(s, sample_period=float(T)), case, progress=False)
+        assert r.status == "completed", r.message
+        assert np.array_equal(r.t, ref.t)
+        err.append(max(np.abs(r.signals[k] - ref.signals[k]).max()
+                       / np.abs(ref.signals[k]).max() for k in ("q", "dw")))
+        if case == "adaptive":
+            err_a.append(np.abs(r.signals["a_hat"] - ref.signals["a_hat"]).max())
+    assert np.all(np.diff(err) < 0), err  # smaller at every halving
+    assert 0.85 <= _slope(PERIODS, err) <= 1.15, err
+    if case == "adaptive":
+        assert np.all(np.diff(err_a) < 0), err_a
+        assert 0.85 <= _slope(PERIODS, err_a) <= 1.15, err_a
+
+
+def test_paper_adaptive_case_diverges_when_sampled_at_1_ms():
+    # b_hat crosses zero in the continuous transient (torques of 1e5 N m at 6 ms); the
+    # sampled loop does not follow it: one line, failed, what was integrated kept
+    s = replace(paper_scenario(), horizon=0.05, output_dt=0.001, sample_period=1e-3)
+    r = simulate(s, "adaptive", progress=False)
+    assert r.status == "failed"
+    assert "diverged" in r.message and "\n" not in r.message
+    assert r.t.size > 1 and r.t[-1] < 0.05
+
+
+# ------------------------------------------------------------------ the hold
+def _stepped(scenario, case="nonadaptive"):
+    """(engine, grid times, grid states) of a sampled run through the stepper itself."""
+    d = build_diagram(scenario, case)
+    e = Engine(d)
+    grid = np.arange(0.0, scenario.horizon + 0.5 * scenario.output_dt, scenario.output_dt)
+    grid[-1] = min(grid[-1], scenario.horizon)
+    stepper = SampledStepper(e, scenario, d.x0, grid, "cvodes-bdf", auto=True)
+    ts, xs = [np.zeros(1)], [d.x0[None, :]]
+    while not stepper.done:
+        (t, x), _ = stepper.advance(scenario.horizon)
+        ts.append(t)
+        xs.append(x)
+    return e, np.concatenate(ts), np.concatenate(xs)
+
+
+def _registers(e):
+    b = next(b for b in e.compiled.blocks if b["name"] == "hold")
+    return b["x"]
+
+
+@pytest.mark.parametrize("delay", [0, 1])
+def test_the_held_torque_is_constant_between_samples_and_the_controllers_at_the_last(delay):
+    T = 4e-3
+    s = replace(paper_scenario(), horizon=0.1, output_dt=1e-3, sample_period=T, delay=delay)
+    e, t, x = _stepped(s)
+    assert np.allclose(t, np.arange(t.size) * 1e-3, rtol=0, atol=1e-12)
+    u = x[:, _registers(e)][:, :4]  # the applied torque
+    k = np.ceil(t / T - 1e-9).astype(int) - 1  # t in (t_k, t_{k+1}]
+    k[0] = -1
+    ctrl = e.idx[CONTROL_SIGNAL]
+    at_instant = np.isclose(t / T, np.round(t / T), rtol=0, atol=1e-9)
+    # the controllers' torque from the state just before each instant (the grid is
+    # left-continuous: at an instant the state before its resets)
+    u_ctrl = {int(round(ti / T)): e.outputs(ti, xi)[ctrl]
+              for ti, xi in zip(t[at_instant], x[at_instant], strict=True)}
+    for kk in range(0, int(round(s.horizon / T))):
+        inside = k == kk
+        assert inside.sum() == 4
+        held = u[inside]
+        assert np.all(held == held[0])  # constant, bit for bit
+        source = max(kk - delay, 0)
+        assert np.allclose(held[0], u_ctrl[source], rtol=1e-12, atol=1e-9), (kk, delay)
+    # not a constant: the held value changes from one interval to the next
+    assert np.abs(np.diff(u[at_instant], axis=0)).max() > 1e-3
+
+
+def test_delay_one_shifts_the_applied_torque_by_one_sample():
+    T = 2e-3
+    base = replace(paper_scenario(), horizon=0.06, output_dt=T, sample_period=T)
+    e0, t0, x0 = _stepped(base)
+    e1, t1, x1 = _stepped(replace(base, delay=1))
+    ctrl0 = np.array([e0.outputs(t, x)[e0.idx[CONTROL_SIGNAL]] for t, x in zip(t0, x0,
+                                                                               strict=True)])
+    u1 = x1[:, _registers(e1)][:, :4]
+    ctrl1 = np.array([e1.outputs(t, x)[e1.idx[CONTROL_SIGNAL]] for t, x in zip(t1, x1,
+                                                                               strict=True)])
+    # on (t_k, t_{k+1}] the delayed loop applies the torque computed at t_{k-1}
+    assert np.allclose(u1[2:], ctrl1[:-2], rtol=1e-12, atol=1e-9)
+    assert np.allclose(u1[1], ctrl1[0]) and np.allclose(u1[0], ctrl1[0])
+    # and the delay changes the run (the first torque is applied twice as long)
+    assert np.abs(ctrl1[3:] - ctrl0[3:]).max() > 1e-3
+
+
+def test_the_torque_peak_is_the_largest_held_value_on_a_coarse_grid():
+    T = 1e-3
+    fine = replace(paper_scenario(), horizon=0.2, output_dt=T, sample_period=T)
+    e, t, x = _stepped(fine)
+    held = np.abs(x[:, _registers(e)][:, :4]).max()
+    coarse = simulate(replace(fine, output_dt=0.05), "nonadaptive", progress=False)
+    assert coarse.status == "completed"
+    # the grid alone misses it; the summary's peak (grid and dense samples) is it
+    assert np.abs(coarse.signals["u"]).max() < held * (1 - 1e-3)
+    assert coarse.summary["peak_abs_torque"] == pytest.approx(held, rel=1e-9)
+
+
+# ------------------------------------------------------------------ laws
+@settings(max_examples=60, deadline=None)
+@given(regs=st.lists(st.floats(-1e4, 1e4), min_size=8, max_size=8),
+       u=st.lists(st.floats(-1e4, 1e4), min_size=4, max_size=4),
+       delay=st.sampled_from([0, 1]))
+def test_the_holds_jump(regs, u, delay):
+    b = hold(4, delay)
+    x = np.asarray(regs[:4 * (delay + 1)])
+    out = np.asarray(b.law.jump(0.0, x, np.asarray(u), np.zeros(0))).ravel()
+    want = np.asarray(u) if delay == 0 else np.concatenate((regs[4:8], u))
+    assert np.array_equal(out, want)
+    assert np.array_equal(np.asarray(b.law.out(0.0, x, np.asarray(u), np.zeros(0))).ravel(),
+                          x[:4])
+    assert not np.any(np.asarray(b.law.upd(0.0, x, np.asarray(u), np.zeros(0))))
+    assert np.array_equal(np.asarray(held_jump(x, np.asarray(u), 4, delay)).ravel(), want)
+
+
+@settings(max_examples=60, deadline=None)
+@given(a=st.floats(0.1, 10.0), ys=st.floats(-1e3, 1e3), gamma=st.floats(1e-3, 1e3),
+       T=st.floats(1e-5, 1e-2), projected=st.booleans())
+def test_the_sampled_adaptation_is_a_forward_euler_step_clipped_into_the_bounds(
+        a, ys, gamma, T, projected):
+    lo, hi = np.array([0.1]), np.array([10.0])
+    b = adaptation_law(1, np.array([[gamma]]), (lo, hi) if projected else None,
+                       sample_period=T)
+    p = np.array([gamma, T])
+    got = float(b.law.jump(0.0, [a], [ys], p))
+    step = a - T * gamma * ys
+    assert got == pytest.approx(float(np.clip(step, lo, hi)[0]) if projected else step,
+                                rel=1e-12, abs=1e-12)
+    assert float(euler_step(a, -gamma * ys, T)) == pytest.approx(step, rel=1e-12, abs=1e-12)
+    assert float(b.law.upd(0.0, [a], [ys], p)) == 0.0
+
+
+def test_sample_instants_hit_the_horizon():
+    t = sample_instants(0.3, 1.0)
+    assert np.allclose(t, [0.0, 0.3, 0.6, 0.9, 1.0])
+    t = sample_instants(1e-3, 20.0)
+    assert t.size == 20001 and t[-1] == 20.0 and np.all(np.diff(t) > 0)
+
+
+# ------------------------------------------------------------------ scenario
+def test_the_paper_scenario_is_continuous_and_unchanged():
+    s = paper_scenario()
+    assert s.sample_period is None and s.delay == 0
+    for case in ("nonadaptive", "adaptive"):
+        d = build_diagram(s, case)
+        names = [b.name for b in d.system.syslist]
+        assert "hold" not in names
+        assert all(getattr(b.law, "jump", None) is None for b in d.system.syslist)
+        e = Engine(d)
+        x = d.x0 + 0.01
+        assert np.array_equal(np.asarray(e.fn["jump"](0.3, x, e.theta)).ravel(), x)
+    # the continuous stepper runs it, not the sampled one
+    made = []
+    orig = runner._CvodesStepper.__init__
+
+    def spy(self, *args, **kwargs):
+        made.append(type(self))
+        orig(self, *args, **kwargs)
+
+    runner._CvodesStepper.__init__ = spy
+    try:
+        r = simulate(replace(s, horizon=0.05), "nonadaptive", progress=False)
+    finally:
+        runner._CvodesStepper.__init__ = orig
+    assert made == [runner._CvodesStepper] and r.status == "completed"
+
+
+def test_control_keys_are_read_recorded_and_a_sweep_axis():
+    assert TABLES["control"] == ("sample_period", "delay")
+    s = scenario_from_dict({"control": {"sample_period": 0.002, "delay": 1}})
+    assert (s.sample_period, s.delay) == (0.002, 1)
+    data = scenario_to_dict(s)
+    assert data["control"] == {"sample_period": 0.002, "delay": 1}
+    assert scenario_from_dict(data) == s
+    assert scenario_to_dict(paper_scenario())["control"] == {"sample_period": None, "delay": 0}
+    from posforce.studies.sweepfile import _Fail, _scenario_key
+
+    assert _scenario_key("control.sample_period", _Fail("x"), "axis") == "control.sample_period"
+
+
+@pytest.mark.parametrize(("changes", "words"), [
+    ({"sample_period": 0.0}, ["[control] sample_period = 0.0", "positive"]),
+    ({"sample_period": -1e-3}, ["[control] sample_period = -0.001", "positive"]),
+    ({"sample_period": 30.0}, ["[control] sample_period = 30.0", "horizon"]),
+    ({"sample_period": 1e-3, "delay": 2}, ["[control] delay = 2", "0 or 1"]),
+    ({"sample_period": 1e-3, "delay": 0.5}, ["[control] delay = 0.5", "0 or 1"]),
+    ({"delay": 1}, ["[control] delay = 1", "sample_period"]),
+    ({"sample_period": 1e-3, "method": "RK45"}, ["[control] sample_period = 0.001", "cvodes"]),
+])
+def test_bad_control_in_python_names_the_key(changes, words):
+    with pytest.raises(ScenarioError) as info:
+        check_limits(replace(paper_scenario(), **changes))
+    for w in words:
+        assert w in str(info.value)
+
+
+@pytest.mark.parametrize(("text", "words"), [
+    ("[control]\nsample_period = 0\n", ["[control] sample_period = 0", "positive"]),
+    ("[control]\nsample_period = -0.001\n", ["[control] sample_period = -0.001", "positive"]),
+    ("[control]\nsample_period = 21.0\n", ["[control] sample_period = 21.0", "horizon"]),
+    ("[control]\nsample_period = 0.001\ndelay = 0.5\n", ["[control] delay = 0.5", "0 or 1"]),
+    ("[control]\nsample_period = 0.001\ndelay = true\n", ["[control] delay = true", "0 or 1"]),
+    ("[control]\nsample_period = \"1 ms\"\n", ["[control] sample_period = '1 ms'"]),
+    ("[control]\nperiod = 0.001\n", ["unknown key [control] period"]),
+])
+def test_bad_control_in_a_file_is_one_line_exit_2_and_nothing_written(tmp_path, text, words):
+    (tmp_path / "scenario.toml").write_text(text, encoding="utf-8")
+    before = sorted(p.name for p in tmp_path.iterdir())
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [env.get("PYTHONPATH")])])
+    env["MPLBACKEND"] = "Agg"
+    proc = subprocess.run([sys.executable, "-m", "posforce", "simulate", "--scenario",
+                           "scenario.toml", "--out", "out"], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    assert "Traceback" not in proc.stderr and proc.stdout == ""
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
