@@ -241,7 +241,11 @@ def test_control_keys_are_read_recorded_and_a_sweep_axis():
     assert data["control"] == {"sample_period": 0.002, "delay": 1}
     assert scenario_from_dict(data) == s
     assert scenario_to_dict(paper_scenario())["control"] == {"sample_period": None, "delay": 0}
+    from posforce.recording.schema import static_metadata
     from posforce.studies.sweepfile import _Fail, _scenario_key
+
+    meta = static_metadata(s, "adaptive")
+    assert meta["scenario"]["control"] == {"sample_period": 0.002, "delay": 1}
 
     assert _scenario_key("control.sample_period", _Fail("x"), "axis") == "control.sample_period"
 
