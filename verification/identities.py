@@ -9,8 +9,10 @@ Three checks evaluate the software's own objects instead (``numeric``: the
 :class:`~posforce.derivation.numeric.NumericModel` whose generated module the
 blocks run, default: the one generated for the model's inputs):
 :func:`check_Z_inverse` and :func:`check_Z_annihilates_tangent` take the Z M1 the
-force block computes, by the very functions its law calls (the CasADi Function of
-the generated ``force`` bundle and :func:`posforce.blocks.force.z_m1`:
+force block computes from the block's own law, the ``casadi.Function``
+(``force.law.out``) that the diagram's evaluation and the engine's composed
+right-hand side call (:func:`force_block`; the law is built from the CasADi Function
+of the generated ``force`` bundle and :func:`posforce.blocks.force.z_m1`:
 :func:`force_law_callees`), and :func:`check_generated_matches_symbolic`
 compares every generated function (and its CasADi Function) with the symbolic
 matrices at random points, which carries the identities proven symbolically over to
@@ -534,55 +536,118 @@ def _arrays(model, point: dict[sp.Symbol, float]) -> dict[str, np.ndarray]:
 
 
 def force_law_callees(numeric) -> tuple:
-    """(casadi model, z_m1): what the force block's law calls to compute Z M1 of (23) --
-    the CasADi Function of the generated model's ``force`` bundle
+    """(casadi model, z_m1): what the force block's law is built from to compute Z M1 of
+    (23) -- the CasADi Function of the generated model's ``force`` bundle
     (``casadi_model(numeric).functions["force"]``, :mod:`posforce.derivation.symbolic`)
-    and :func:`posforce.blocks.force.z_m1` -- looked up at each call, so a mutant
-    installed there is what the checks meet (and what a force block built afterwards
-    is built from)."""
+    and :func:`posforce.blocks.force.z_m1` -- the lookups
+    :func:`posforce.blocks.force.force_law_function` makes while a block is built, so a
+    mutant installed there is in every force block built afterwards (the checks' own,
+    :func:`force_block`, included)."""
     from ..blocks import force
     from ..derivation.symbolic import casadi_model
 
     return casadi_model(numeric), force.z_m1
 
 
+def force_block(numeric, force=None):
+    """The force block whose law the Z checks evaluate: ``force`` as given (a block of a
+    diagram, the ``control.nlsys`` of :func:`posforce.blocks.force.force_controller`),
+    else one built for ``numeric`` by that constructor (what
+    :func:`posforce.simulation.diagram.build_diagram` calls; exact loop, non-adaptive,
+    gains zero).  Built at each call, so a mutant installed where the constructor looks
+    (the model's CasADi Functions, :func:`posforce.blocks.force.z_m1`:
+    :func:`force_law_callees`) is in it."""
+    if force is not None:
+        return force
+    from ..blocks.force import force_controller
+
+    k = len(numeric.inputs.constraint)
+    return force_controller(numeric, np.zeros((k, k)), np.zeros((4, 4)), np.zeros((4, 4)))
+
+
+def _port_indices(labels: Sequence[str]) -> dict[str, list[int]]:
+    """The input indices of each vector port, from labels ``name[i]``."""
+    out: dict[str, list[int]] = {}
+    for n, label in enumerate(labels):
+        out.setdefault(label.split("[", 1)[0], []).append(n)
+    return out
+
+
 def _force_block_z_m1(model, numeric, extra: Sequence[sp.MatrixBase], samples: int,
-                      seed: int):
-    """At the sampled points: the force block's Z M1 (computed by the functions its law
-    calls, :func:`force_law_callees`, on numbers) and the symbolic ``extra`` matrices.
+                      seed: int, force=None):
+    """At the sampled points: Z M1 from the force block's own law (the ``casadi.Function``
+    ``force.law.out`` that the block's output function, python-control's evaluation of
+    the diagram and the engine's composed right-hand side call), and the symbolic
+    ``extra`` matrices.
+
+    The law (26) is evaluated with K_f = K0 = K1 = 0, lambda_d = 0 and every other
+    input zero but q (and a_hat = the sampled unknowns, for an adaptive block): then
+    u_f = Z M1 ddw_d, so column j of Z M1 is u_f at ddw_d = e_j.  ``force.law.out`` is
+    looked up at each call, so a mutant installed there is what the check meets.
 
     Returns (list of (Z M1, *extra values), error text or None).
     """
-    import casadi as ca
+    from ..blocks.force import PREFIX
 
-    cm, z_m1 = force_law_callees(_software(model, numeric))
+    software = _software(model, numeric)
+    block = force_block(software, force)
+    law = block.law
+    ports = _port_indices(block.input_labels)
+    params = dict(block.params)
+    for name in ("force_Kf", "force_K0", "force_K1"):
+        params[name] = np.zeros_like(np.asarray(params[name], dtype=float))
+    nw = model.Jw.shape[1]
+    unknown = list(software.unknown_index)
     points = sample_points(model, samples, seed)
     values = evaluate(model, list(extra), samples, seed)
+    x = np.zeros(0)
     out = []
     for point, ex in zip(points, values, strict=True):
         a = _arrays(model, point)
+        params[PREFIX + "model_p"] = a["p"]
+        theta = law.layout.flat(params)
+        u = np.zeros(len(block.input_labels))
+        u[ports["q"]] = a["q"]
+        if "a_hat" in ports:
+            u[ports["a_hat"]] = a["p"][unknown]
+        columns = []
         try:
-            M1, Jw, _, _ = cm.call("force", ca.DM(a["q"]), ca.DM(a["p"]))
-            ZM1 = np.array(ca.evalf(z_m1(ca.DM(M1), ca.DM(Jw))), dtype=float)
-        except (ArithmeticError, ValueError, RuntimeError) as exc:
+            for j in range(nw):
+                uj = u.copy()
+                uj[ports["ddw_d"][j]] = 1.0
+                columns.append(np.asarray(law.out(0.0, x, uj, theta), dtype=float).ravel())
+        except (ArithmeticError, RuntimeError) as exc:
+            # a numeric failure of the law (CasADi's evaluation errors are RuntimeError)
+            # fails the check; anything else is a programming error and surfaces
             first = (str(exc).splitlines() or [""])[0]
             return [], f"the force block's Z M1 cannot be evaluated: {type(exc).__name__}: {first}"
+        ZM1 = np.column_stack(columns)
+        if not np.all(np.isfinite(ZM1)):
+            return [], "the force block's Z M1 is not finite at a sampled point"
         out.append((ZM1, *ex))
     return out, None
 
 
+#: how the Z checks name the object they evaluate
+_Z_SOURCE = ("Z M1 from the force block's law (force.law.out, the casadi.Function the "
+             "diagram's evaluation and the engine call)")
+
+
 def check_Z_inverse(model=None, samples: int = DEFAULT_SAMPLES, seed: int = 0,
-                    numeric=None) -> CheckResult:
+                    numeric=None, force=None) -> CheckResult:
     """Z J_w^T = I, (23), for the Z M1 the force block computes.
 
-    Z M1 comes from the software's own path: the functions the force block's law calls
-    (:func:`force_law_callees`: the CasADi Function of the generated ``force`` bundle for
-    M1, J_w and :func:`posforce.blocks.force.z_m1`).  Z = (Z M1) M1^-1 and J_w are then
+    Z M1 comes from the software's own path: the force block's law, the
+    ``casadi.Function`` the diagram's evaluation and the engine call (:func:`force_block`,
+    ``force`` a diagram's force block or, default, one built by
+    :func:`posforce.blocks.force.force_controller`; its M1 and J_w come from the model's
+    CasADi Function ``force``, its Z M1 from :func:`posforce.blocks.force.z_m1`:
+    :func:`force_law_callees`).  Z = (Z M1) M1^-1 and J_w are then
     taken from the derivation (the symbolic M1, J_w), so a wrong M1 or J_w inside
     the force block's Z, or a wrong formula in ``z_m1``, makes the residual nonzero.
     """
     M = _model(model)
-    values, error = _force_block_z_m1(M, numeric, [M.M1, M.Jw], samples, seed)
+    values, error = _force_block_z_m1(M, numeric, [M.M1, M.Jw], samples, seed, force)
     name, eq = "Z J_w^T = I (the force block's Z M1)", "(23)"
     if error:
         return CheckResult(name, eq, False, "numeric", float("inf"), samples, error)
@@ -595,14 +660,15 @@ def check_Z_inverse(model=None, samples: int = DEFAULT_SAMPLES, seed: int = 0,
         Z = np.linalg.solve(M1.T, ZM1.T).T  # (Z M1) M1^-1
         worst = max(worst, _max_abs(Z @ Jw.T - np.eye(k)))
     holds = bool(worst <= RTOL)
-    detail = ("Z M1 from the force law's casadi force bundle and blocks.force.z_m1, M1 and J_w "
-              f"from the derivation; max |Z J_w^T - I| = {worst:.3g} over {samples} samples")
+    detail = (f"{_Z_SOURCE}, M1 and J_w from the derivation; max |Z J_w^T - I| = "
+              f"{worst:.3g} over {samples} samples")
     return CheckResult(name, eq, holds, "numeric", worst, samples, detail)
 
 
 def check_Z_annihilates_tangent(model=None, samples: int = DEFAULT_SAMPLES, seed: int = 0,
-                                numeric=None) -> CheckResult:
-    """Z M1 L = 0, (23), (33), for the Z M1 the force block computes.
+                                numeric=None, force=None) -> CheckResult:
+    """Z M1 L = 0, (23), (33), for the Z M1 the force block computes (as
+    :func:`check_Z_inverse`).
 
     Tells the inertia-weighted Z of (23) from the other left inverses of J_w^T (e.g.
     the unweighted (J_w J_w^T)^-1 J_w, whose Z M1 is (J_w J_w^T)^-1 J_w M1), which
@@ -611,7 +677,7 @@ def check_Z_annihilates_tangent(model=None, samples: int = DEFAULT_SAMPLES, seed
     L^T J_w^T = 0, checked on its own); that is Z J_w^T = I's job.
     """
     M = _model(model)
-    values, error = _force_block_z_m1(M, numeric, [M.L], samples, seed)
+    values, error = _force_block_z_m1(M, numeric, [M.L], samples, seed, force)
     name, eq = "Z M1 L = 0 (the force block's Z M1)", "(23), (33)"
     if error:
         return CheckResult(name, eq, False, "numeric", float("inf"), samples, error)
@@ -624,10 +690,9 @@ def check_Z_annihilates_tangent(model=None, samples: int = DEFAULT_SAMPLES, seed
         worst_abs = max(worst_abs, r)
         worst_rel = max(worst_rel, r / max(1.0, _max_abs(ZM1) * _max_abs(L)))
     holds = bool(worst_rel <= RTOL)
-    detail = ("Z M1 from the force law's casadi force bundle and blocks.force.z_m1, L from the "
-              f"derivation; max |Z M1 L| = {worst_abs:.3g}, relative {worst_rel:.3g} over "
-              f"{samples} samples (does not see a wrong M1 inside Z: J_w L = 0 already "
-              "annihilates any (J_w X J_w^T)^-1 J_w)")
+    detail = (f"{_Z_SOURCE}, L from the derivation; max |Z M1 L| = {worst_abs:.3g}, "
+              f"relative {worst_rel:.3g} over {samples} samples (does not see a wrong M1 "
+              "inside Z: J_w L = 0 already annihilates any (J_w X J_w^T)^-1 J_w)")
     return CheckResult(name, eq, holds, "numeric", worst_abs, samples, detail)
 
 

@@ -216,7 +216,7 @@ def test_ML_skew_check_rejects_a_doubled_CL(M):
 def test_Z_of_the_force_block_is_a_left_inverse_of_the_constraint_jacobian_transpose(M):
     result = ids.check_Z_inverse(M)
     assert_holds(result)
-    assert "casadi force bundle and blocks.force.z_m1" in result.detail
+    assert "the force block's law (force.law.out" in result.detail
 
 
 @pytest.mark.parametrize("wrong", [lambda M1: 7.0 * np.eye(4),
@@ -256,14 +256,29 @@ def test_the_unweighted_pseudo_inverse_in_the_force_block_is_caught_by_Z_M1_L(M,
     assert_fails(ids.check_Z_annihilates_tangent(M, numeric=numeric))
 
 
-def test_the_Z_checks_evaluate_the_objects_a_force_block_is_built_from(M, monkeypatch):
-    # the force block of the paper's closed loop is built by calling the CasADi force bundle
-    # and z_m1 (looked up in the force module); the Z checks call the same objects
+@pytest.fixture(scope="module")
+def paper_diagrams():
+    from posforce.simulation.diagram import build_diagram
+    from posforce.simulation.scenario import paper_scenario
+
+    return {case: build_diagram(paper_scenario(), case) for case in ("nonadaptive", "adaptive")}
+
+
+def _force_of(diagram):
+    return next(b for b in diagram.system.syslist if b.name == "force")
+
+
+def test_the_Z_checks_evaluate_the_objects_a_force_block_is_built_from(M, paper_diagrams,
+                                                                       monkeypatch):
+    # a force block's law is built by calling the CasADi force bundle and z_m1 (looked up in
+    # the force module); the Z checks build their block through the same objects, and its
+    # law is the very Function of the paper diagram's force block
     from posforce.derivation.symbolic import casadi_model
     from posforce.simulation.diagram import build_diagram
     from posforce.simulation.scenario import paper_scenario
 
-    numeric = build_diagram(paper_scenario()).controller_model
+    diagram = paper_diagrams["nonadaptive"]
+    numeric = diagram.controller_model
     cm, z_m1 = ids.force_law_callees(numeric)
     assert cm is casadi_model(numeric) and z_m1 is force_block.z_m1
     calls = []
@@ -273,12 +288,84 @@ def test_the_Z_checks_evaluate_the_objects_a_force_block_is_built_from(M, monkey
         return z_m1(M1, Jw)
 
     monkeypatch.setattr(force_block, "z_m1", spy)
-    diagram = build_diagram(paper_scenario())  # the force block's law is built through it
+    build_diagram(paper_scenario())  # the force block's law is built through it
     assert calls == ["SX"]
-    ids.check_Z_inverse(M, samples=3, numeric=numeric)
-    assert calls == ["SX", "DM", "DM", "DM"]  # 3 points, on numbers
-    block = next(b for b in diagram.system.syslist if b.name == "force")
-    assert "force_Kf" in block.law.layout.slices
+    assert_holds(ids.check_Z_inverse(M, samples=3, numeric=numeric))
+    assert calls == ["SX", "SX"]  # the check's own block, built on symbols once
+    default = ids.force_block(numeric)
+    assert default.law.out.serialize() == _force_of(diagram).law.out.serialize()
+    assert "force_Kf" in default.law.layout.slices
+
+
+class _Spy:
+    """Stands in for a casadi.Function and records every call (numeric or symbolic)."""
+
+    def __init__(self, function):
+        self.function, self.calls = function, []
+
+    def __call__(self, *args):
+        self.calls.append(args)
+        return self.function(*args)
+
+
+@pytest.mark.parametrize("case", ["nonadaptive", "adaptive"])
+def test_the_Z_checks_evaluate_the_object_a_diagram_evaluation_calls(M, paper_diagrams, case,
+                                                                    monkeypatch):
+    import casadi as ca
+
+    from posforce.simulation.engine import Engine
+
+    diagram = paper_diagrams[case]
+    block = _force_of(diagram)
+    spy = _Spy(block.law.out)
+    monkeypatch.setattr(block.law, "out", spy)
+    # python-control's evaluation of the diagram calls the force block's law.out ...
+    diagram.system.output(0.0, diagram.x0, np.zeros(0))
+    assert len(spy.calls) >= 1
+    # ... the engine composes it into its one right-hand side ...
+    before = len(spy.calls)
+    Engine(diagram, use_compiler=False)
+    assert len(spy.calls) > before
+    assert any(isinstance(a[2], ca.SX) for a in spy.calls[before:])  # on symbols
+    # ... and the Z checks evaluate it, at their sampled points, and it holds
+    before = len(spy.calls)
+    result = ids.check_Z_inverse(M, samples=3, numeric=diagram.controller_model, force=block)
+    assert_holds(result)
+    calls = spy.calls[before:]
+    assert len(calls) == 3 * 4  # a column of Z M1 per call
+    assert len({tuple(np.asarray(c[2])[:7]) for c in calls}) == 3  # three distinct points
+    assert_holds(ids.check_Z_annihilates_tangent(M, samples=3, numeric=diagram.controller_model,
+                                                 force=block))
+
+
+def test_a_mutant_of_the_diagrams_force_law_is_what_the_engine_runs_and_the_check_fails(
+        M, paper_diagrams, monkeypatch):
+    from posforce.blocks.force import force_law_function
+    from posforce.simulation.engine import Engine
+
+    diagram = paper_diagrams["nonadaptive"]
+    block = _force_of(diagram)
+    numeric = diagram.controller_model
+    engine = Engine(diagram, use_compiler=False)
+    u_f = engine.idx["u_f"]
+    x = diagram.x0.copy()
+    x[7:11] += 0.1  # off the reference (at x0 the feedback through Z M1 vanishes)
+    good = engine.outputs(0.0, x)[u_f]
+    # the law rebuilt with a wrong M1 in the model's force Function, installed on the
+    # diagram's own block
+    cm, _ = ids.force_law_callees(numeric)
+    real = cm.function("force")
+    with monkeypatch.context() as m:
+        m.setitem(cm.functions, "force",
+                  mutants.casadi_force_with(cm, mutants.wrong_M1(lambda M1: 7.0 * np.eye(4))))
+        bad_law = force_law_function(numeric, "exact", False)
+    monkeypatch.setattr(block.law, "out", bad_law.out)
+    assert cm.function("force") is real  # only the block is broken
+    assert_fails(ids.check_Z_inverse(M, numeric=numeric, force=block))
+    assert ids.check_Z_inverse(M, numeric=numeric).holds  # a block built now is right
+    # the engine composed from the diagram now runs the mutant: another u_f off x0
+    bad = Engine(diagram, use_compiler=False).outputs(0.0, x)[u_f]
+    assert np.all(np.isfinite(bad)) and not np.allclose(bad, good, rtol=1e-6, atol=0)
 
 
 # --------------------------------------------------------------- generated code
@@ -319,6 +406,37 @@ def test_a_wrong_entry_in_a_casadi_function_the_blocks_call_is_caught(M, numeric
     result = ids.check_generated_matches_symbolic(M, samples=3, numeric=numeric)
     assert_fails(result)
     assert "casadi.plant.n1" in result.detail
+
+
+def test_the_generated_code_check_evaluates_the_functions_the_blocks_and_engine_compose(
+        M, monkeypatch):
+    # every CasADi Function the blocks' laws and the engine fetch while a diagram is built
+    # and composed is one the check evaluates (the same object)
+    from posforce.derivation.symbolic import CasadiModel
+    from posforce.simulation.diagram import build_diagram
+    from posforce.simulation.engine import Engine
+    from posforce.simulation.scenario import paper_scenario
+
+    fetched: list = []
+    real = CasadiModel.function
+
+    def recording(self, name):
+        f = real(self, name)
+        fetched.append((name, f))
+        return f
+
+    monkeypatch.setattr(CasadiModel, "function", recording)
+    diagram = build_diagram(paper_scenario(), "adaptive")
+    Engine(diagram, use_compiler=False)
+    used = dict(fetched)
+    assert {"plant", "force", "allocation", "position", "tangent", "reduced"} <= set(used)
+    fetched.clear()
+    result = ids.check_generated_matches_symbolic(M, samples=2,
+                                                  numeric=diagram.controller_model)
+    assert_holds(result)
+    checked = dict(fetched)
+    for name, f in used.items():
+        assert checked[name] is f, name
 
 
 def test_a_wrong_inertia_in_the_generated_force_function_is_caught_by_the_comparison(

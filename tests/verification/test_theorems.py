@@ -408,8 +408,9 @@ def test_position_errors_do_not_depend_on_the_force_loop_with_a_slow_sensor():
     assert res.holds, str(res)
 
 
-def _leaky_allocation(model, name="allocation"):
-    """A broken (24): part of u_f also drives joint 1, which is not along J^T."""
+def _leaky_allocation(model, name="allocation", output="u"):
+    """A broken (24): part of u_f also drives joint 1, which is not along J^T (the
+    signature of blocks.allocation.allocation)."""
     fn, p = model.fn.allocation, model.p
     k = len(model.inputs.constraint)
     leak = np.array([0.0, 0.0, 0.5, 0.0])
@@ -419,7 +420,7 @@ def _leaky_allocation(model, name="allocation"):
         return u[:4] - B1inv_JwT @ u[4:4 + k] + leak * u[4]
 
     sys = ct.nlsys(None, outfcn, name=name, inputs=vec("u_p", 4) + vec("u_f", k) + vec("q", 7),
-                   outputs=vec("u", 4))
+                   outputs=vec(output, 4))
     sys.feedthrough = True
     return sys
 
@@ -539,9 +540,11 @@ def off_constraint_short():
 def test_the_force_relation_check_does_not_compute_with_the_force_blocks_code(
         off_constraint_short, monkeypatch):
     # break every piece of the force block's own code the check could borrow: the
-    # generated force function (M1 inside Z), z_m1 and force_feedback.  The check's
+    # generated force function and its CasADi Function (M1 inside Z), z_m1 and
+    # force_feedback.  The check's
     # lambda_0, v and Z M1 do not come from them, so on the same good run it still holds.
     from posforce.blocks import force as force_block
+    from posforce.derivation.symbolic import casadi_model
     from posforce.simulation.diagram import model_for
 
     from . import mutants
@@ -554,6 +557,10 @@ def test_the_force_relation_check_does_not_compute_with_the_force_blocks_code(
     fn = model.fn
     monkeypatch.setattr(fn, "force", mutants.with_wrong_M1(fn.force, lambda M1: 7.0 * np.eye(4)))
     monkeypatch.setattr(force_block, "z_m1", mutants.unweighted_z_m1)
+    # and the model's CasADi Function force, which the force block's law is built from
+    cm = casadi_model(model)
+    monkeypatch.setitem(cm.functions, "force", mutants.casadi_force_with(
+        cm, mutants.wrong_M1(lambda M1: 7.0 * np.eye(4))))
     monkeypatch.setattr(force_block, "force_feedback", lambda *a: np.zeros(1))
     res2 = T.force_relation(run, s)
     assert res2.holds, str(res2)
