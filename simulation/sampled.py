@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import sys
 import tempfile
 import threading
@@ -58,6 +59,7 @@ import numpy as np
 from ..blocks.hold import DELAYS, hold
 from ..blocks.ports import block, vec
 from ..errors import IntegrationError
+from ..interrupts import sigint_deferred
 from .evaluate import CompiledDiagram
 
 #: the name of the controllers' (continuous) torque in a sampled-data diagram
@@ -196,11 +198,13 @@ class SampledStepper:
         t = self.instants
         tk = t[k0:k0 + n]
         H = t[k0 + 1:k0 + n + 1] - tk
-        with _quiet_failure() as failed:
+        with _quiet_failure() as call:
             try:
                 xe, xj = self._mapped(n)(self.x, tk[None, :], H[None, :], self.theta)
             except RuntimeError as exc:
-                failed()
+                call.failure()
+                if call.interrupted:
+                    raise KeyboardInterrupt from None
                 raise self._failure(exc, float(tk[0]), float(tk[-1] + H[-1])) from None
         return np.asarray(xj).T, np.asarray(xe).T
 
@@ -209,11 +213,13 @@ class SampledStepper:
         at its start ``t_a`` (the continuous loop, integrated by the interval's CVODES)."""
         if t <= t_a:
             return np.asarray(x_a, dtype=float).copy()
-        with _quiet_failure() as failed:
+        with _quiet_failure() as call:
             try:
                 out = self.integrator(x0=x_a, p=np.concatenate([self.theta, [t_a, t - t_a]]))
             except RuntimeError as exc:
-                failed()
+                call.failure()
+                if call.interrupted:
+                    raise KeyboardInterrupt from None
                 raise self._failure(exc, t_a, t) from None
         self.nfev += int(self.integrator.stats().get("nfevals", 0))
         return np.asarray(out["xf"]).ravel()
@@ -343,31 +349,63 @@ class SampledStepper:
         return dt, dx, do
 
 
+class _Call:
+    """What :func:`_quiet_failure` learnt of a call: whether it failed, whether a Ctrl-C
+    arrived during it."""
+
+    def __init__(self) -> None:
+        self.failed = False
+        self.interrupted = False
+
+    def failure(self) -> None:
+        self.failed = True
+
+
 @contextlib.contextmanager
 def _quiet_failure():
-    """CasADi prints the inputs of every nested Function whose evaluation fails (the
-    interval's integrator, the step, the mapped steps) on the process' stderr before it
-    raises; on the main thread that text is caught here and dropped when the call
-    failed (the run's failure is one line), else passed on as it was.  Other threads
-    (a sweep's workers) share the file descriptor and are left alone."""
-    flag = []
+    """A CasADi call that may fail, on the main thread: CasADi prints the inputs of every
+    nested Function whose evaluation fails (the interval's integrator, the step, the
+    mapped steps) on the process' stderr before it raises; that text is caught here and
+    dropped when the call failed (``call.failure()``: the run's failure is one line),
+    else passed on as it was.  A Ctrl-C inside the call makes CVODES fail (its
+    right-hand side's evaluation is interrupted) with a message that does not say so:
+    ``call.interrupted`` does.  The descriptor and the handler are swapped and restored
+    with Ctrl-C held back (a Ctrl-C never leaves stderr redirected).  Other threads (a
+    sweep's workers) share the descriptor and are left alone."""
+    call = _Call()
     if threading.current_thread() is not threading.main_thread():
-        yield lambda: flag.append(True)
+        yield call
         return
-    sys.stderr.flush()
-    saved = os.dup(2)
-    with tempfile.TemporaryFile() as buf:
-        os.dup2(buf.fileno(), 2)
-        try:
-            yield lambda: flag.append(True)
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-            if not flag:
-                buf.seek(0)
-                text = buf.read()
-                if text:
-                    os.write(2, text)
+    saved = buf = handler = None
+
+    def noted(signum, frame):
+        call.interrupted = True
+        raise KeyboardInterrupt
+
+    try:
+        with sigint_deferred():
+            sys.stderr.flush()
+            buf = tempfile.TemporaryFile()
+            saved = os.dup(2)
+            os.dup2(buf.fileno(), 2)
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            handler = signal.signal(signal.SIGINT, noted)
+        yield call
+    finally:
+        if handler is not None:
+            signal.signal(signal.SIGINT, handler)
+        text = b""
+        with sigint_deferred():
+            if saved is not None:
+                os.dup2(saved, 2)
+                os.close(saved)
+            if buf is not None:
+                if not call.failed:
+                    buf.seek(0)
+                    text = buf.read()
+                buf.close()
+        if text:
+            os.write(2, text)
 
 
 def _interval_integrator(engine, method: str, rtol: float, atol: float) -> ca.Function:

@@ -291,3 +291,33 @@ def test_bad_control_in_a_file_is_one_line_exit_2_and_nothing_written(tmp_path, 
         assert w in lines[0], (w, lines[0])
     assert "Traceback" not in proc.stderr and proc.stdout == ""
     assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+# ------------------------------------------------------------------ Ctrl-C
+def test_ctrl_c_inside_a_chunk_is_an_interrupt_not_a_divergence():
+    # CVODES reports a Ctrl-C inside its right-hand side as CV_RHSFUNC_FAIL, with a message
+    # that does not say so; the stepper raises KeyboardInterrupt (the runner's
+    # "interrupted", exit 130), and stderr is not left redirected
+    import signal
+    import threading
+
+    from tests.processes import python_sigint
+
+    s = replace(paper_scenario(), projection=(0.2, 5.0), sample_period=1e-5)
+    d = build_diagram(s, "adaptive")
+    e = Engine(d)
+    grid = np.arange(0.0, s.horizon + 0.005, 0.01)
+    stepper = SampledStepper(e, s, d.x0, grid, "cvodes-adams", auto=True)
+    stepper._run(0, 1024)  # built, and how long a chunk takes
+    before = os.fstat(2)
+    with python_sigint():
+        timer = threading.Timer(0.02, lambda: os.kill(os.getpid(), signal.SIGINT))
+        timer.start()
+        try:
+            with pytest.raises(KeyboardInterrupt):
+                for _ in range(50):
+                    stepper._run(0, 1024)
+        finally:
+            timer.cancel()
+    after = os.fstat(2)
+    assert (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)
