@@ -25,23 +25,31 @@ at rest at t < 0), so the jump at t_0 = 0 leaves them as they are.
 Integration (:class:`SampledStepper`): one Function ``step(x_k, t_k, H_k) -> (x_{k+1}^-,
 x_k^+)`` applies the jump at t_k and integrates the plant with CVODES over [t_k, t_k + H_k]
 (H_k = T_s, the last one up to the horizon), so every sample instant is hit exactly;
-``step.mapaccum(N)`` runs N samples in one C++ call, chunk after chunk (a Ctrl-C is seen
-between chunks; what was integrated before it is kept).
+``step.mapaccum(N)`` runs N samples in one C++ call, chunk after chunk (16 samples first,
+doubling to 1024: deterministic, a rerun is the same; a Ctrl-C is seen between chunks
+and inside one, and what was integrated before the chunk is kept).  CVODES restarts at
+every instant; ``method = "auto"`` is Adams with functional iteration (no Jacobian to
+set up at every restart), BDF with Newton's iteration where the diagram has a fast
+first-order lag (the force sensor, a rate-limited actuator), at the run's tolerances
+(the scenario's times ``AUTO_TOLERANCE_FACTOR``, as on the continuous loop).
 
 What is recorded: the output grid is left-continuous, a signal at t_k is its value just
 before the instant's resets (at t = 0 the initial state): the held torque on (t_k, t_{k+1}]
-is u_cmd(t_k) (delay 0).  A grid point between two sample instants is integrated from
+is u_ctrl(t_k) (delay 0).  A grid point between two sample instants is integrated from
 the state after the last one.  The peaks (the summary's, over the whole transient) are
 taken over the grid and dense samples: the states on both sides of every sample instant
 (before and after the resets; so the held torque's peak, piecewise constant, is exact),
 those that raise a running peak being kept; inside a sample interval, where the signals
-are smooth, the extrema of the cubic Hermite interpolant of m, dm/dt at the interval's
-ends (for the intervals whose ends come within 5 % of a running peak) are located and
-refined by integrating to them, as on the continuous loop
-(:mod:`posforce.simulation.runner`).  A sign change of the contact force lambda_h
-across an instant's resets is kept as the two one-sided samples at t_k (the
-negative-contact interval starts or ends exactly there); one inside an interval is
-located as on the continuous loop.
+are smooth, for the intervals whose ends come within 5 % of a running peak
+(``runner.PEAK_MARGIN``), the extremum of the cubic Hermite interpolant of m, dm/dt at
+the interval's ends is located and the state there integrated (a sample at the located
+instant: a lower bound of the peak within the interpolant's error of the instant, not
+refined further).  A sign change of the contact force lambda_h across an instant's
+resets is kept as the two one-sided samples at t_k (the negative-contact interval starts
+or ends exactly there); one inside an interval is located at the root of the
+interpolant of lambda_h and the state there integrated.  ``rhs_evaluations`` counts
+the single integrations only (grid points between instants, located extrema and
+crossings): CasADi's mapped steps do not report theirs.
 """
 
 from __future__ import annotations
@@ -137,10 +145,12 @@ class SampledStepper:
                 f"{method} on the {'compiled' if engine is not None else 'python'} engine")
         self.engine = engine
         self.grid = grid
-        # "auto": Adams' functional iteration in every case (CVODES restarts at every
-        # sample instant, where BDF's Newton iteration would set up its Jacobian again;
-        # within one sample interval the step is bounded by T_s)
-        self.name = method = "cvodes-adams" if auto else method
+        # "auto": Adams' functional iteration (CVODES restarts at every sample instant,
+        # where BDF's Newton iteration would set up its Jacobian again; within one sample
+        # interval the step is bounded by T_s), BDF where a fast lag makes the loop stiff
+        if auto:
+            method = "cvodes-bdf" if _has_lag(engine) else "cvodes-adams"
+        self.name = method
         scale = AUTO_TOLERANCE_FACTOR if auto else 1.0
         self.rtol, self.atol = float(scenario.rtol) * scale, float(scenario.atol) * scale
         self.T_s = float(scenario.sample_period)
@@ -406,6 +416,17 @@ def _quiet_failure():
                 buf.close()
         if text:
             os.write(2, text)
+
+
+#: the states of the blocks that are fast first-order lags (the force sensor's, a
+#: rate-limited actuator's): with one, ``method = "auto"`` integrates by BDF
+LAG_STATES = ("lambda_meas_state", "u_state")
+
+
+def _has_lag(engine) -> bool:
+    """Whether the diagram has a block with a fast lag's states (:data:`LAG_STATES`)."""
+    return any(label.split("[")[0] in LAG_STATES
+               for b in engine.compiled.blocks for label in b["sys"].state_labels)
 
 
 def _interval_integrator(engine, method: str, rtol: float, atol: float) -> ca.Function:

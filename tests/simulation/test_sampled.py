@@ -321,3 +321,17 @@ def test_ctrl_c_inside_a_chunk_is_an_interrupt_not_a_divergence():
             timer.cancel()
     after = os.fstat(2)
     assert (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)
+
+
+def test_the_sensor_loop_is_stable_only_sampled_well_below_its_lag():
+    # the force sensor's loop has its pole near -(1 + K_f) / tau = -1e5 rad/s (K_f = 100,
+    # tau = 1 ms): sampled at 50 us it diverges at once, at 10 us it holds (on BDF, the
+    # lag being stiff)
+    s = replace(paper_scenario(), horizon=0.01, output_dt=0.001, force_loop="sensor")
+    bad = simulate(replace(s, sample_period=5e-5), "nonadaptive", progress=False)
+    assert bad.status == "failed" and "diverged" in bad.message
+    good = simulate(replace(s, sample_period=1e-5), "nonadaptive", progress=False)
+    assert good.status == "completed", good.message
+    assert good.method == "cvodes-bdf"
+    ref = simulate(s, "nonadaptive", progress=False)
+    assert np.abs(good.signals["q"] - ref.signals["q"]).max() < 1e-3
