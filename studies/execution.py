@@ -226,13 +226,14 @@ def run_batch(points: list[Point], options: PointOptions, topic: str | None = No
     it is finished (a Dask event), and the rows logged there already, by an earlier run
     of the same task on a worker that died, are taken as they are instead of run again.
     """
-    worker = _worker() if topic else None
+    client = None
     earlier: dict[int, dict] = {}
-    if worker is not None:
+    if topic and _worker() is not None:
         from distributed import get_client
 
         with contextlib.suppress(Exception):  # the events unreadable: run every point
-            earlier = logged_rows(get_client(), topic)
+            client = get_client()
+            earlier = logged_rows(client, topic)
     rows = []
     for point in points:
         if point.index in earlier:
@@ -246,9 +247,10 @@ def run_batch(points: list[Point], options: PointOptions, topic: str | None = No
         except Exception as exc:  # noqa: BLE001 - a point's own error is its row
             row.update(_failed(_one_line(exc)))
         rows.append(row)
-        if worker is not None:  # sent with the worker's next batch of messages (2 ms)
+        if client is not None:  # acknowledged by the scheduler before the next point (a
+            # worker dying just after would lose a row sent with its batched messages)
             with contextlib.suppress(Exception):  # a row not logged only runs again
-                worker.log_event(topic, pickle.dumps(row, protocol=pickle.HIGHEST_PROTOCOL))
+                client.log_event(topic, pickle.dumps(row, protocol=pickle.HIGHEST_PROTOCOL))
     return rows
 
 
@@ -648,7 +650,9 @@ class _Events:
 
 class _Batches:
     """The points still to run, handed out in batches (single points first, to time them,
-    and single points again for a batch that killed its workers)."""
+    and single points again for the unfinished points of a batch that killed its
+    workers: those one at a time, so that a point that kills its worker takes no other
+    suspect with it)."""
 
     def __init__(self, todo: np.ndarray, batch_size: int, workers: int):
         self.todo = todo
@@ -657,19 +661,27 @@ class _Batches:
         self.size = batch_size if batch_size > 0 else 1
         self.probe = 0 if self.fixed else max(2, workers)  # single-point tasks to time
         self.retry: deque[int] = deque()
+        #: a retried point is running (the next one waits for it)
+        self.suspect: int | None = None
         self.walls: list[float] = []
 
     def __bool__(self) -> bool:
-        return bool(self.retry) or self.next < len(self.todo)
+        return bool(self.retry and self.suspect is None) or self.next < len(self.todo)
 
     def take(self) -> list[int]:
-        if self.retry:
-            return [self.retry.popleft()]
+        if self.retry and self.suspect is None:
+            self.suspect = self.retry.popleft()
+            return [self.suspect]
         n = 1 if self.probe > 0 else self.size
         self.probe -= 1
         out = self.todo[self.next:self.next + n].tolist()
         self.next += len(out)
         return out
+
+    def finished(self, indices: list[int]) -> None:
+        """A task of these points is over (a retried point's: the next may start)."""
+        if indices == [self.suspect]:
+            self.suspect = None
 
     def timed(self, rows: list[dict]) -> None:
         """Set the batch size from the first points' wall times (about :data:`BATCH_S`)."""
@@ -803,6 +815,7 @@ def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
         for fut in ac:
             indices = inflight.pop(fut)
             running_points -= len(indices)
+            batches.finished(indices)
             try:
                 rows = fut.result()
             except KeyboardInterrupt:

@@ -473,3 +473,68 @@ def test_a_batch_over_a_structure_axis_builds_each_structure_s_engine_once(monke
     assert [r["status"] for r in rows] == ["completed"] * 6, [r["reason"] for r in rows]
     assert len({r["final_abs_e1"] for r in rows}) == 6  # each point its own parameters
     assert len(builds) == len(set(builds)) <= 2, builds
+
+
+try:
+    from distributed import WorkerPlugin as _WorkerPlugin
+except ImportError:  # pragma: no cover - distributed is a dependency
+    _WorkerPlugin = object
+
+
+class DieAtPoint(_WorkerPlugin):
+    """Worker plugin (installed again on every restart): the worker process exits at once
+    when it starts the point ``index``."""
+
+    name = "test-die-at-point"
+
+    def __init__(self, index: int):
+        self.index = index
+
+    def setup(self, worker) -> None:
+        from posforce.studies import execution
+
+        real, index = execution.run_point, self.index
+
+        def run_point(point, options):
+            if point.index == index:
+                os._exit(1)
+            return real(point, options)
+
+        execution.run_point = run_point
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+def test_a_point_that_kills_its_worker_fails_alone_and_its_batch_s_finished_rows_are_kept(
+        tmp_path):
+    """One task of 4 points on one worker process; point 2 kills its worker whenever it
+    starts (no retry: allowed-failures 0).  Before: the task's 4 points ran again one by
+    one (points 0 and 1 twice).  Now points 0 and 1 are stored as the first worker ran
+    them, point 2 is a failed row "worker died", point 3 runs on the restarted worker."""
+    import dask
+    import distributed
+
+    from posforce.studies.execution import run_sweep
+    from posforce.studies.sweepfile import parse_sweep
+
+    sweep = parse_sweep(STRUCTURES.replace('"loop.force_loop" = ["exact", "sensor"]\n', "")
+                        .replace("[20.0, 21.0, 22.0]", "[20.0, 21.0, 22.0, 23.0]")
+                        , "die.toml")
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}), \
+            distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                     dashboard_address="127.0.0.1:0",
+                                     scheduler_kwargs={"dashboard": False},
+                                     silence_logs=50) as cluster, \
+            distributed.Client(cluster) as client:
+        client.register_plugin(DieAtPoint(2))
+        first = next(iter(client.run(os.getpid).values()))
+        outcome = run_sweep(sweep, tmp_path / "out", scheduler=cluster.scheduler_address,
+                            batch_size=4, progress=False)
+    rows = sorted(pq.read_table(tmp_path / "out" / "results").to_pylist(),
+                  key=lambda r: r["point"])
+    assert [r["point"] for r in rows] == [0, 1, 2, 3] and outcome.ran == 4
+    assert [r["status"] for r in rows] == ["completed", "completed", "failed", "completed"], \
+        [r["reason"] for r in rows]
+    assert rows[2]["reason"].startswith("worker died running this point"), rows[2]["reason"]
+    assert [r["worker"].rsplit(":", 1)[1] for r in rows[:2]] == [str(first)] * 2
+    assert rows[3]["worker"] and not rows[3]["worker"].endswith(f":{first}")
+    assert outcome.tasks == 3  # the batch, then its two unfinished points one by one
