@@ -2,8 +2,11 @@
 
 d e_lambda(t_end)/d K_f (nonadaptive) and d a_hat(t_end), d e_lambda(t_end)/d Gamma
 (adaptive) by CVODES forward sensitivities agree to 1e-5 relative with central
-differences of two runs each (relative steps 1e-3 for K_f, 1e-5 for Gamma; tolerances
-rtol 1e-12).
+differences of two runs each (relative steps 1e-3 for K_f, 1e-5 for Gamma; the runs at
+rtol 1e-12).  The sensitivities at the scenario's rtol 1e-9 (CVODES at 1e-11, on the SX
+virtual machine): at 1e-10 they took twice as long and moved the adaptive case's
+largest relative difference from the central differences, 3.9e-6, in the fourth digit
+only (the central differences' own error).
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from posforce.simulation.runner import simulate
 from posforce.simulation.scenario import paper_scenario
 from posforce.simulation.sensitivity import key_value, sensitivities, with_key
 
-BASE = replace(paper_scenario(), horizon=0.2, segments=1, rtol=1e-10, atol=1e-12)
+BASE = replace(paper_scenario(), horizon=0.2, segments=1, rtol=1e-9, atol=1e-11)
 
 
 def _central(case, key, names, rel=1e-5):
