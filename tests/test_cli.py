@@ -7,7 +7,8 @@ overwrite protection of both.  ``inspect`` reads back what ``simulate`` summariz
 the recording round-trips the simulated signals.  SIGINT at moments of start-up
 (imports, the model's derivation, the recording's set-up), during the integration
 and while the figures are drawn exits 130 in one line and keeps what was recorded.
-``verify --json`` lists the paper check.
+(``verify --json`` is tested on the installed package, tests/test_install.py: one run of
+the command, tens of seconds, for both.)
 """
 
 from __future__ import annotations
@@ -551,28 +552,3 @@ def test_sigint_1_s_after_the_adaptive_recording_opens_keeps_series(tmp_path):
     for name in ("e", "e_lambda", "phi", "a_hat", "V"):
         assert signals[name].shape[0] == t.size and np.all(np.isfinite(signals[name])), name
     assert meta["extra"]["status"] == "interrupted"
-
-
-# ------------------------------------------------------------------ verify
-
-def test_verify_json_lists_the_paper_check(tmp_path):
-    proc = posforce("verify", "--json", cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr
-    assert "Traceback" not in proc.stderr
-    rows = json.loads(proc.stdout)
-    assert isinstance(rows, list) and rows
-    keys = {"equation", "entry", "printed", "derived", "verdict", "correction", "kind",
-            "model_independent", "by_construction"}
-    for row in rows:
-        assert isinstance(row, dict) and set(row) == keys, row
-        assert row["verdict"] in ("agrees", "differs"), row
-        assert row["kind"] in ("printed entry", "printed statement", "derived check"), row
-        assert row["model_independent"] in (True, False), row
-    q11 = [row for row in rows if row["entry"] == "Q11"]
-    assert len(q11) == 1
-    assert q11[0]["verdict"] == "differs"
-    assert q11[0]["printed"] == "m1 + m2" and q11[0]["derived"] == "m1 + m2 + mc"
-    assert q11[0]["correction"]
-    assert q11[0]["kind"] == "printed entry" and q11[0]["model_independent"] is False
-    independent = {(r["equation"], r["entry"]) for r in rows if r["model_independent"]}
-    assert ("23", "Z") in independent and ("40", "Q11") not in independent

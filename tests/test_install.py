@@ -36,7 +36,7 @@ def installed(tmp_path_factory):
     src = tmp / "src"
     shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(
         ".git", ".venv", "logs", "build", "*.egg-info", "__pycache__", ".hypothesis",
-        ".pytest_cache", ".ruff_cache"))
+        ".pytest_cache", ".ruff_cache", ".cache-posforce"))
     dist = tmp / "dist"
     proc = _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(dist),
                  str(src)], cwd=tmp)
@@ -76,10 +76,28 @@ def test_the_wheel_installs_only_the_posforce_package_its_dist_info_and_the_scri
     assert not any("tests/" in f for f in files)
 
 
-def test_the_installed_package_verifies_and_simulates_outside_the_checkout(installed, tmp_path):
-    venv, purelib, _ = installed
+def _outside_env() -> dict[str, str]:
+    """The environment of a command of the installed package: not this tree's path."""
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "POSFORCE_DEBUG")}
     env["MPLBACKEND"] = "Agg"
+    return env
+
+
+@pytest.fixture(scope="module")
+def verified(installed, tmp_path_factory):
+    """``posforce verify --json`` of the installed package, run outside the checkout (the
+    suite's only run of the command: the paper check derives the model and its mutants,
+    tens of seconds)."""
+    venv, _, _ = installed
+    cwd = tmp_path_factory.mktemp("verify")
+    return _run([str(venv / "bin" / "posforce"), "verify", "--json"], cwd=cwd,
+                env=_outside_env(), timeout=900)
+
+
+def test_the_installed_package_verifies_and_simulates_outside_the_checkout(installed, verified,
+                                                                           tmp_path):
+    venv, purelib, _ = installed
+    env = _outside_env()
     exe = str(venv / "bin" / "posforce")
     where = _run([str(venv / "bin" / "python"), "-c",
                   "import posforce, posforce.blocks.plant as p; print(posforce.__file__);"
@@ -87,9 +105,8 @@ def test_the_installed_package_verifies_and_simulates_outside_the_checkout(insta
     assert where.returncode == 0, where.stderr
     assert all(line.startswith(str(purelib)) for line in where.stdout.split()), where.stdout
 
-    proc = _run([exe, "verify", "--json"], cwd=tmp_path, env=env, timeout=900)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert isinstance(json.loads(proc.stdout), list)
+    assert verified.returncode == 0, verified.stderr[-2000:]
+    assert isinstance(json.loads(verified.stdout), list)
 
     # a short run of the shipped scenario: the default scenario is the packaged file
     proc = _run([exe, "simulate", "--case", "nonadaptive", "--out", "out", "--no-figures",
@@ -122,3 +139,28 @@ def test_a_missing_packaged_scenario_is_an_error_not_a_silent_fallback(monkeypat
     monkeypatch.undo()
     assert scenario_module.load_scenario().source_text == (
         ROOT / "scenarios" / "paper.toml").read_text(encoding="utf-8")
+
+
+def test_verify_json_lists_the_paper_check(verified):
+    # the command's output, checked here on the installed package (moved from
+    # tests/test_cli.py: one run of the command for both)
+    proc = verified
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr
+    rows = json.loads(proc.stdout)
+    assert isinstance(rows, list) and rows
+    keys = {"equation", "entry", "printed", "derived", "verdict", "correction", "kind",
+            "model_independent", "by_construction"}
+    for row in rows:
+        assert isinstance(row, dict) and set(row) == keys, row
+        assert row["verdict"] in ("agrees", "differs"), row
+        assert row["kind"] in ("printed entry", "printed statement", "derived check"), row
+        assert row["model_independent"] in (True, False), row
+    q11 = [row for row in rows if row["entry"] == "Q11"]
+    assert len(q11) == 1
+    assert q11[0]["verdict"] == "differs"
+    assert q11[0]["printed"] == "m1 + m2" and q11[0]["derived"] == "m1 + m2 + mc"
+    assert q11[0]["correction"]
+    assert q11[0]["kind"] == "printed entry" and q11[0]["model_independent"] is False
+    independent = {(r["equation"], r["entry"]) for r in rows if r["model_independent"]}
+    assert ("23", "Z") in independent and ("40", "Q11") not in independent
