@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import tempfile
 import time
@@ -112,13 +113,23 @@ def main() -> int:
         for row, extra in rows:
             r = runs[row]
             w, sw = best[row]
-            status = r.status if r.status == "completed" else r.message[:33]
+            status = r.status
+            if r.status != "completed":
+                where = re.search(r"from t = ([^ ]+) s to ([^ ]+) s|at t = ([^ ]+) s",
+                                  r.message)
+                span = (f"{where.group(1)}-{where.group(2)} s" if where and where.group(1)
+                        else f"{where.group(3)} s" if where else "")
+                kind = "diverged" if "diverged" in r.message else "stalled"
+                status = f"{r.status} ({kind}, t = {span})"
             err = ""
             if row == "sampled, delay 0" and r.status == "completed" and \
                     tight.status == "completed":
                 fin, pk = deviation(r, tight)
                 err = f"{fin:.1e} / {pk:.1e}"
             steps = f"{sw:.4f}" if extra else ""
+            if r.status != "completed":  # a failed run's times are not an integration's
+                print(f"  {row:<22}{status:<34}{'-':>14}{'-':>14}{'-':>14}{err:>22}")
+                continue
             print(f"  {row:<22}{status:<34}{w:>14.4f}{steps:>14}{w / cont:>14.2f}"
                   f"{err:>22}")
         if kw and runs["sampled, delay 0"].status == "completed":
