@@ -11,9 +11,10 @@ For the 20 s paper scenario (nonadaptive, adaptive) and the adaptive case with
   the per-sample steps, the grid and the peaks), and the part of it spent in the mapped
   per-sample steps alone (jump + CVODES over each interval, one C++ call per chunk);
 * the sampled run's own integration error: the same sampled loop at 1e-3 of the
-  tolerances, as the largest relative deviation of the final e, e_lambda, a_hat and
-  of the summary's peaks (the sampled loop's difference from the continuous one is
-  the sampling's, not the integrator's, when this is small).
+  tolerances, as the largest relative deviation of the final e, e_lambda, a_hat (to
+  their peaks) and of the summary's peaks; and the sampling's effect, the same
+  deviations of the sampled run from the continuous one (the sampling's, not the
+  integrator's, when the integration error is far smaller).
 
 The issue's target: the adaptive 20 s run at T_s = 1 ms integrates in at most 0.5 s.
 The paper's adaptive loop diverges when sampled at 1 ms (b_hat crosses zero in its
@@ -108,7 +109,7 @@ def main() -> int:
                                  atol=base.atol * 1e-3), case, progress=False)
         print(f"\n{label}")
         print(f"  {'run':<22}{'status':<34}{'integration s':>14}{'of it steps s':>14}"
-              f"{'vs continuous':>14}{'int. error':>22}")
+              f"{'vs continuous':>14}{'int. error':>22}{'sampling effect':>22}")
         cont = best[rows[0][0]][0]
         for row, extra in rows:
             r = runs[row]
@@ -127,15 +128,20 @@ def main() -> int:
                 fin, pk = deviation(r, tight)
                 err = f"{fin:.1e} / {pk:.1e}"
             steps = f"{sw:.4f}" if extra else ""
+            effect = ""
+            if extra and r.status == "completed" and runs[rows[0][0]].status == "completed":
+                fin, pk = deviation(r, runs[rows[0][0]])
+                effect = f"{fin:.1e} / {pk:.1e}"
             if r.status != "completed":  # a failed run's times are not an integration's
                 print(f"  {row:<22}{status:<34}{'-':>14}{'-':>14}{'-':>14}{err:>22}")
                 continue
             print(f"  {row:<22}{status:<34}{w:>14.4f}{steps:>14}{w / cont:>14.2f}"
-                  f"{err:>22}")
+                  f"{err:>22}{effect:>22}")
         if kw and runs["sampled, delay 0"].status == "completed":
             met = best["sampled, delay 0"][0]
     print("\nint. error: the sampled run against the same sampled loop at 1e-3 of the "
-          "tolerances (finals / peaks, relative)")
+          "tolerances; sampling effect: the sampled run against the continuous one "
+          "(finals / peaks, relative: final e, e_lambda, a_hat to their peaks)")
     if met is not None:
         verdict = "met" if met <= TARGET_S else "NOT met"
         print(f"target: the adaptive 20 s run at T_s = {T:g} s integrates in at most "
