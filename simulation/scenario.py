@@ -15,7 +15,7 @@ Scenario files are TOML::
     [initial]     q, dq
     [adaptation]  unknowns, a_hat0_ratio, projection
     [loop]        force_loop, sensor_tau
-    [sensor]      bias
+    [sensor]      bias, noise_std, seed
     [actuators]   torque_limit, rate_limit, time_constant
     [control]     sample_period, delay
     [simulation]  horizon, rtol, atol, method, segments, output_dt
@@ -40,6 +40,11 @@ applied torque is a state following the clipped command as a first-order lag of
 given only with one) whose rate is bounded by R.  ``[sensor] bias``
 (0 by default; a number or k numbers [N]) is added to the force sensor's reading; it
 needs the sensor loop (``[loop] force_loop = "sensor"``: the exact loop has no sensor).
+``[sensor] noise_std`` sigma [N] (0 by default: no noise; non-negative) is the standard
+deviation of the Gaussian noise n_k added to the reading the controllers get at every
+sample instant, drawn from ``numpy.random.default_rng([sensor] seed)`` (an integer >= 0,
+0 by default; :mod:`posforce.blocks.noise`); a positive one needs the sensor loop and
+``[control] sample_period`` (between samples nothing reads the sensor).
 
 ``[control] sample_period`` (absent by default: the continuous loop) is T_s [s] of a
 sampled-data loop, 0 < T_s <= horizon: the controllers and the adaptation law act at
@@ -169,6 +174,10 @@ class Scenario:
     sensor_tau: float = 1e-3
     #: the force sensor's bias [N], (k,) (added to its reading; the sensor loop only)
     sensor_bias: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    #: the force sensor's noise: standard deviation [N] of the Gaussian draw at every
+    #: sample instant (0: none; the sampled-data sensor loop only) and its generator's seed
+    sensor_noise_std: float = 0.0
+    sensor_seed: int = 0
     #: the actuators' torque limits tau_max [N m], (4,) in the order of u; None: no limits
     #: (no actuator block in the diagram)
     torque_limit: np.ndarray | None = None
@@ -212,7 +221,7 @@ TABLES: dict[str, tuple[str, ...]] = {
     "initial": ("q", "dq", "on_constraint"),
     "adaptation": ("unknowns", "a_hat0_ratio", "projection"),
     "loop": ("force_loop", "sensor_tau"),
-    "sensor": ("bias",),
+    "sensor": ("bias", "noise_std", "seed"),
     "actuators": ("torque_limit", "rate_limit", "time_constant"),
     "control": ("sample_period", "delay"),
     "simulation": ("horizon", "rtol", "atol", "method", "segments", "output_dt", "engine"),
@@ -632,6 +641,10 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", source_text: str =
             raise reader.fail(f"{reader.where('sensor', 'bias', tsen['bias'])}: needs [loop] "
                               f"force_loop = \"sensor\" (the {force_loop} loop has no force "
                               "sensor)")
+    noise_std = base.sensor_noise_std
+    if "noise_std" in tsen:
+        noise_std = reader.number("sensor", "noise_std", tsen["noise_std"])
+    sensor_seed = tsen.get("seed", base.sensor_seed)
     tact = tables.get("actuators", {})
     torque_limit = None
     if tact.get("torque_limit") is not None and tact.get("torque_limit") is not False:
@@ -689,6 +702,7 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", source_text: str =
         q0=q0, dq0=dq0, on_constraint=on_constraint, unknowns=unknowns,
         a_hat0_ratio=ratio, projection=projection,
         force_loop=force_loop, sensor_tau=sensor_tau, sensor_bias=sensor_bias,
+        sensor_noise_std=noise_std, sensor_seed=sensor_seed,
         torque_limit=torque_limit, rate_limit=rate_limit,
         actuator_time_constant=time_constant, sample_period=sample_period, delay=delay,
         horizon=horizon, rtol=rtol,
@@ -810,6 +824,26 @@ def _check_devices(s: Scenario, reader: _Reader) -> None:
     if np.any(arr != 0) and s.force_loop != "sensor":
         raise reader.fail(f"{where('sensor', 'bias', shown)}: needs [loop] force_loop = "
                           f"\"sensor\" (the {s.force_loop} loop has no force sensor)")
+    _check_noise(s, reader)
+
+
+def _check_noise(s: Scenario, reader: _Reader) -> None:
+    """``[sensor] noise_std`` a finite number >= 0, positive only on the sampled-data
+    sensor loop; ``[sensor] seed`` an integer >= 0."""
+    where = reader.where
+    sigma, seed = s.sensor_noise_std, s.sensor_seed
+    if not _is_number(sigma) or not math.isfinite(float(sigma)):
+        raise reader.fail(f"{where('sensor', 'noise_std', sigma)}: expected a finite number")
+    if sigma < 0:
+        raise reader.fail(f"{where('sensor', 'noise_std', sigma)}: must be non-negative")
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        raise reader.fail(f"{where('sensor', 'seed', seed)}: expected an integer >= 0")
+    if sigma > 0 and s.force_loop != "sensor":
+        raise reader.fail(f"{where('sensor', 'noise_std', sigma)}: needs [loop] force_loop = "
+                          f"\"sensor\" (the {s.force_loop} loop has no force sensor)")
+    if sigma > 0 and s.sample_period is None:
+        raise reader.fail(f"{where('sensor', 'noise_std', sigma)}: needs [control] "
+                          "sample_period (the noise is drawn at the sample instants)")
 
 
 #: the most sample instants (horizon / sample_period) one sampled-data run may ask for
@@ -1135,7 +1169,8 @@ def scenario_to_dict(s: Scenario) -> dict:
             "projection": None if s.projection is None else [float(v) for v in s.projection],
         },
         "loop": {"force_loop": s.force_loop, "sensor_tau": float(s.sensor_tau)},
-        "sensor": {"bias": _plain(np.asarray(s.sensor_bias, dtype=float))},
+        "sensor": {"bias": _plain(np.asarray(s.sensor_bias, dtype=float)),
+                   "noise_std": float(s.sensor_noise_std), "seed": int(s.sensor_seed)},
         "control": {"sample_period": None if s.sample_period is None
                     else float(s.sample_period), "delay": int(s.delay)},
         "actuators": {"torque_limit": None if s.torque_limit is None
