@@ -22,6 +22,7 @@ from ..blocks.actuator import actuators
 from ..blocks.adaptation import adaptation_law
 from ..blocks.allocation import allocation
 from ..blocks.force import force_controller
+from ..blocks.noise import NoiseStream
 from ..blocks.plant import contact_force, plant
 from ..blocks.ports import as_matrix, vec
 from ..blocks.position import position_controller
@@ -93,6 +94,9 @@ def build_diagram(scenario: Scenario, case: str = "nonadaptive",
         raise ValueError(f"[sensor] bias = {bias.tolist()} needs the sensor force loop, "
                          f"not {loop!r}")
     limited = scenario.torque_limit is not None
+    # the sensor's noise register (posforce.blocks.noise) only with noise: a noiseless run
+    # has the states it had
+    noisy = loop == "sensor" and float(getattr(scenario, "sensor_noise_std", 0.0)) > 0
     blocks = [
         plant(true_model, alpha=scenario.alpha, beta=scenario.beta),
         reference(model, scenario.reference, g.lambda_d),
@@ -107,7 +111,7 @@ def build_diagram(scenario: Scenario, case: str = "nonadaptive",
         blocks.append(actuators(scenario.torque_limit, scenario.rate_limit,
                                 scenario.actuator_time_constant or DEFAULT_TIME_CONSTANT))
     if loop == "sensor":
-        blocks.append(force_sensor(k, scenario.sensor_tau, bias=bias))
+        blocks.append(force_sensor(k, scenario.sensor_tau, bias=bias, noise=noisy))
     if adaptive:
         proj = None
         if scenario.projection is not None:
@@ -140,6 +144,9 @@ def build_diagram(scenario: Scenario, case: str = "nonadaptive",
             x0[off:off + na] = scenario.a_hat0_ratio * a_true
         elif sys.name == "sensor":
             x0[off:off + k] = np.atleast_1d(g.lambda_d)
+            if noisy:  # n_0, the noise of the reading at t = 0
+                x0[off + k:off + 2 * k] = NoiseStream(scenario.sensor_noise_std,
+                                                      scenario.sensor_seed, k).draw(1)[0]
     if scenario.sample_period is not None:  # the hold's registers: the torque of t = 0
         x0 = initial_registers(system, x0)
     if limited and scenario.rate_limit is not None:

@@ -22,8 +22,27 @@ The held values and a_hat are states with zero dynamics that only the engine's
 instant).  Both registers of the hold start at the torque of the initial state (the loop
 at rest at t < 0), so the jump at t_0 = 0 leaves them as they are.
 
-Integration (:class:`SampledStepper`): one Function ``step(x_k, t_k, H_k) -> (x_{k+1}^-,
-x_k^+)`` applies the jump at t_k and integrates the plant with CVODES over [t_k, t_k + H_k]
+Force-sensor noise (``[sensor] noise_std = sigma > 0``, ``[sensor] seed``; the sensor
+loop): the reading the controllers get at t_k is lambda_lag(t_k) + bias + n_k, n_k the
+row k of ``sigma * default_rng(seed).standard_normal((number of instants, k))``
+(:mod:`posforce.blocks.noise`).  The noise is the sensor's register ``lambda_noise``
+(:func:`posforce.blocks.sensor.force_sensor`), a state with zero dynamics: the initial
+state holds n_0; the step below sets it to n_{k+1} right after t_k's resets (the value
+passed in, a column of a matrix mapped over the chunk's samples, drawn chunk by chunk
+from one generator), so that it holds n_{k+1} on (t_k, t_{k+1}].  The exact timing:
+the torque latched at t_k (held on [t_k, t_{k+1}) with ``delay = 0``; applied on
+[t_{k+1}, t_{k+2}) with ``delay = 1``) and the adaptation's step at t_k are computed
+from the reading with n_k, and with that only (each n_k is read at one instant); the
+recorded u_f and lambda_meas at t_k (left-continuous) carry n_k, between t_k and
+t_{k+1} they carry n_{k+1} (nothing reads them there).  The register is constant
+inside every integration interval: the noise puts no discontinuity into CVODES'
+intervals, and the right-hand side does not depend on it (only the jumps read the
+controllers' outputs).  The same seed gives the same draws, hence a bit-identical run;
+noise_std = 0 adds no register, the run is the noiseless one.
+
+Integration (:class:`SampledStepper`): one Function ``step(x_k, t_k, H_k[, w_k]) ->
+(x_{k+1}^-, x_k^+)`` applies the jump at t_k (and sets the noise register to w_k =
+n_{k+1}) and integrates the plant with CVODES over [t_k, t_k + H_k]
 (H_k = T_s, the last one up to the horizon), so every sample instant is hit exactly;
 ``step.mapaccum(N)`` runs N samples in one C++ call, chunk after chunk (16 samples first,
 doubling to 1024: deterministic, a rerun is the same; a Ctrl-C is seen between chunks
@@ -65,6 +84,7 @@ import casadi as ca
 import numpy as np
 
 from ..blocks.hold import DELAYS, hold
+from ..blocks.noise import NOISE_STATE, NoiseStream
 from ..blocks.ports import block, vec
 from ..errors import IntegrationError
 from ..interrupts import sigint_deferred
@@ -171,9 +191,24 @@ class SampledStepper:
         tk, H = ca.MX.sym("t_k"), ca.MX.sym("H")
         theta = ca.MX.sym("theta", engine.layout.size)
         xj = engine.fn["jump"](tk, X, theta)
+        args, names = [X, tk, H, theta], ["x", "t_k", "H", "theta"]
+        # the force sensor's noise register: n_{k+1} set right after the resets at t_k
+        self.noise_rows = noise_register(engine)
+        sigma = float(getattr(scenario, "sensor_noise_std", 0.0))
+        self.noise: NoiseStream | None = None
+        if sigma > 0 and self.noise_rows is None:
+            raise IntegrationError(f"[sensor] noise_std = {sigma!r}: the engine's diagram "
+                                   "has no noise register (built without noise)")
+        if self.noise_rows is not None:
+            a, b = self.noise_rows.start, self.noise_rows.stop
+            self._noise_args = (sigma, int(getattr(scenario, "sensor_seed", 0)), b - a)
+            self.noise = NoiseStream(*self._noise_args)
+            self.noise.draw(1)  # n_0: in the initial state (build_diagram)
+            W = ca.MX.sym("w", b - a)
+            xj = ca.vertcat(xj[:a], W, xj[b:])
+            args, names = [*args, W], [*names, "w"]
         xe = self.integrator(x0=xj, p=ca.vertcat(theta, tk, H))["xf"]
-        self.step = ca.Function("sampled_step", [X, tk, H, theta], [xe, xj],
-                                ["x", "t_k", "H", "theta"], ["x_end", "x_jump"])
+        self.step = ca.Function("sampled_step", args, [xe, xj], names, ["x_end", "x_jump"])
         # the sample period in theta is the scenario's (a sweep may change the scenario
         # of an engine built before)
         self.theta = np.asarray(engine.theta, dtype=float).copy()
@@ -208,15 +243,27 @@ class SampledStepper:
         t = self.instants
         tk = t[k0:k0 + n]
         H = t[k0 + 1:k0 + n + 1] - tk
+        args = [self.x, tk[None, :], H[None, :], self.theta]
+        if self.noise is not None:
+            args.append(self._noise(k0, n).T)
         with _quiet_failure() as call:
             try:
-                xe, xj = self._mapped(n)(self.x, tk[None, :], H[None, :], self.theta)
+                xe, xj = self._mapped(n)(*args)
             except RuntimeError as exc:
                 call.failure()
                 if call.interrupted:
                     raise KeyboardInterrupt from None
                 raise self._failure(exc, float(tk[0]), float(tk[-1] + H[-1])) from None
         return np.asarray(xj).T, np.asarray(xe).T
+
+    def _noise(self, k0: int, n: int) -> np.ndarray:
+        """n_{k0+1} .. n_{k0+n}, (n, k): the noise registers' values after the resets at
+        t_k0 .. t_{k0+n-1} (the stream drawn again up to k0 if it is elsewhere: a chunk
+        run twice gets the same draws)."""
+        if self.noise.drawn != k0 + 1:
+            self.noise = NoiseStream(*self._noise_args)
+            self.noise.draw(k0 + 1)
+        return self.noise.draw(n)
 
     def _to(self, t_a: float, x_a: np.ndarray, t: float) -> np.ndarray:
         """The state at ``t`` in a sample interval from the state ``x_a`` after the resets
@@ -423,6 +470,17 @@ def _quiet_failure():
 LAG_STATES = ("lambda_meas_state", "u_state")
 
 
+def noise_register(engine) -> slice | None:
+    """The rows of the force sensor's noise register (``lambda_noise``) in the
+    engine's state, or None without one."""
+    for b in engine.compiled.blocks:
+        labels = [label.split("[")[0] for label in b["sys"].state_labels]
+        rows = [i for i, name in enumerate(labels) if name == NOISE_STATE]
+        if rows:
+            return slice(b["x"].start + rows[0], b["x"].start + rows[-1] + 1)
+    return None
+
+
 def _has_lag(engine) -> bool:
     """Whether the diagram has a block with a fast lag's states (:data:`LAG_STATES`)."""
     return any(label.split("[")[0] in LAG_STATES
@@ -451,4 +509,4 @@ def _interval_integrator(engine, method: str, rtol: float, atol: float) -> ca.Fu
 
 
 __all__ = ["CHUNK_SAMPLES", "CONTROL_SIGNAL", "SampledStepper", "initial_registers",
-           "sample_instants", "sampled_blocks"]
+           "noise_register", "sample_instants", "sampled_blocks"]
