@@ -16,7 +16,13 @@ kg, horizon 2 s) for each point count given.  For each count:
   scheduler, which runs in the driver's process.  Target: <= 5 % at 10 000 points.
   Also printed: the efficiency sum(point wall) / (workers x elapsed compute time),
   the tasks and their size, and the driver's peak resident memory (ru_maxrss, the
-  whole process's peak over its life).
+  whole process's peak over its life).  On a loaded machine a point's wall time grows
+  with the load and the driver's CPU time does not, so the overhead is also printed
+  against the workers' CPU time (their processes' CPU time over the sweep, warm-up
+  included), which the load does not inflate; the 1-minute load average is printed
+  at the start and the end of each run.  Without ``--scheduler`` the LocalCluster is
+  the one ``posforce sweep`` starts (same configuration), started here so that the
+  workers' CPU time can be read.
 
 Prepare target: <= 2 s for 100 000 points.
 
@@ -27,6 +33,7 @@ Prepare target: <= 2 s for 100 000 points.
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import tempfile
 import time
@@ -58,7 +65,7 @@ def main() -> None:
     parser.add_argument("--scheduler", default=None)
     args = parser.parse_args()
 
-    from posforce.studies.execution import run_sweep
+    from posforce.studies.execution import _connect, run_sweep
     from posforce.studies.results import read_results
     from posforce.studies.sweepfile import parse_sweep, sweep_points
 
@@ -77,10 +84,21 @@ def main() -> None:
     where = args.scheduler or f"a LocalCluster of {args.workers} workers"
     for n in args.run:
         sweep = parse_sweep(SWEEP.format(points=n), "scale.toml")
-        with tempfile.TemporaryDirectory() as out:
-            outcome = run_sweep(sweep, out, workers=None if args.scheduler else args.workers,
-                                scheduler=args.scheduler, progress=False)
-            table = read_results(out, columns=["point", "status", "wall_s"])
+        load0 = os.getloadavg()[0]
+        client, cluster = _connect(args.scheduler, args.workers)
+        try:
+            cpu0 = client.run(time.process_time)
+            with tempfile.TemporaryDirectory() as out:
+                outcome = run_sweep(sweep, out, scheduler=cluster.scheduler_address
+                                    if cluster is not None else args.scheduler,
+                                    progress=False)
+                table = read_results(out, columns=["point", "status", "wall_s"])
+            cpu1 = client.run(time.process_time)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+        worker_cpu = sum(cpu1[w] - cpu0[w] for w in cpu1 if w in cpu0)
         compute = sum(table.column("wall_s").to_pylist())
         statuses = table.column("status").to_pylist()
         driver = outcome.prepare_s + outcome.driver_cpu_s
@@ -94,8 +112,13 @@ def main() -> None:
         print(f"  elapsed, first task to last row : {outcome.compute_s:9.2f} s "
               f"(efficiency {efficiency:.3f}; with the cluster's start: {outcome.wall_s:.2f} s)")
         print(f"  driver: prepare {outcome.prepare_s:.3f} s + CPU {outcome.driver_cpu_s:.2f} s "
-              f"= {100 * driver / compute:.2f} % of the compute (target <= 5 %)")
+              f"= {100 * driver / compute:.2f} % of the compute (target <= 5 %); "
+              f"{1000 * driver / n:.2f} ms a point")
+        print(f"  workers' CPU time: {worker_cpu:9.2f} s; the driver's = "
+              f"{100 * driver / worker_cpu:.2f} % of it")
         print(f"  driver peak memory (ru_maxrss, the process so far): {rss:.0f} MiB")
+        print(f"  load average (1 min) at the start and the end: {load0:.1f}, "
+              f"{os.getloadavg()[0]:.1f} ({os.cpu_count()} cores)")
 
 
 if __name__ == "__main__":

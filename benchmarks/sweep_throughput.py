@@ -19,6 +19,7 @@ a point.
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 
@@ -54,6 +55,7 @@ def main() -> None:
     points = sweep_points(sweep)
     print(f"{len(points)} points: the adaptive case, {args.horizon:g} s each")
 
+    load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     first = points[0]
     warm_up(points.scenario_text(first), first.label, ("adaptive",))
@@ -61,6 +63,7 @@ def main() -> None:
     t0 = time.perf_counter()
     serial_rows = run_serially(points, options_for(points, ["b"]))
     serial = time.perf_counter() - t0
+    load1 = os.getloadavg()[0]
     engines = sorted({r["engine"] for r in serial_rows})
 
     with tempfile.TemporaryDirectory() as out:
@@ -85,6 +88,8 @@ def main() -> None:
           "cores)")
     print(f"per-task overhead        : {1000 * overhead:8.1f} ms a point (target <= 20 ms)")
     print(f"points: {statuses}")
+    print(f"load average (1 min) at the serial loop's start, the sweep's start and its end: "
+          f"{load0:.1f}, {load1:.1f}, {os.getloadavg()[0]:.1f} ({os.cpu_count()} cores)")
 
 
 if __name__ == "__main__":
