@@ -50,3 +50,29 @@ def test_a_zero_bias_reads_the_lag_bit_for_bit_and_the_bias_is_a_param():
     y = sys.output(0.0, [2.0], [5.0], params={"sensor_tau": 0.01, "sensor_bias": [0.25]})
     assert np.array_equal(y, [2.25])
     assert np.array_equal(force_sensor(1, 0.01, bias=-1.5).output(0.0, [2.0], [5.0]), [0.5])
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(-1e4, 1e4), min_size=2, max_size=2),
+       st.lists(st.floats(-1e4, 1e4), min_size=2, max_size=2),
+       st.lists(st.floats(-100, 100), min_size=2, max_size=2),
+       st.lists(st.floats(-100, 100), min_size=2, max_size=2), st.floats(1e-5, 1.0))
+def test_the_noise_register_adds_to_the_reading_and_holds_still(lam_h, lam_lag, bias, n, tau):
+    lam_h, lam_lag, bias, n = (np.asarray(v, float) for v in (lam_h, lam_lag, bias, n))
+    sys = force_sensor(2, tau, bias=bias, noise=True)
+    assert sys.state_labels == ["lambda_meas_state[0]", "lambda_meas_state[1]",
+                                "lambda_noise[0]", "lambda_noise[1]"]
+    x = np.concatenate([lam_lag, n])
+    y = unpack(sys.output_labels, sys.output(0.0, x, lam_h), "lambda_meas")
+    assert np.array_equal(y, (lam_lag + bias) + n)
+    got = sys.dynamics(0.0, x, pack(sys.input_labels, lambda_h=lam_h))
+    # the lag follows the true force, the register does not move (only the sampled-data
+    # stepper resets it at the instants)
+    assert agree(got[:2], (lam_h - lam_lag) / tau)
+    assert np.array_equal(got[2:], [0.0, 0.0])
+    assert sys.law.jump is None
+
+
+def test_without_noise_the_sensor_has_no_register():
+    assert force_sensor(1, 0.01).state_labels == ["lambda_meas_state[0]"]
+    assert force_sensor(1, 0.01, noise=True).nstates == 2
