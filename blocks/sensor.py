@@ -23,6 +23,17 @@ States  : lambda_meas_state[k] (the lag's output lambda_lag); lambda_noise[k] wi
 Inputs  : lambda_h[k]
 Outputs : lambda_meas[k]
 Params  : sensor_tau, sensor_bias[k]
+
+The encoders (block ``encoder``, :func:`encoder`; ``[sensor] encoder_resolution``,
+sampled-data loops only): the controllers' coordinates q_meas, the wheels' angles
+(phi_l, phi_r) and the joints' (q1, q2) rounded to the nearest multiple of their
+resolution (:func:`quantize`), the platform's pose (x, y, theta) passed through exact
+(no encoder measures it).  A feedthrough block without states: only the controllers
+read q_meas, and they are read at the sample instants only.
+
+Inputs  : q[7]
+Outputs : q_meas[7]
+Params  : encoder_resolution[2] (wheel, joint) [rad]
 """
 
 from __future__ import annotations
@@ -43,6 +54,35 @@ def sensor_reading(lambda_lag, bias, noise=None):
     """The sensor's reading: the lag's output plus the bias (plus the held noise)."""
     reading = lambda_lag + bias
     return reading if noise is None else reading + noise
+
+
+#: the coordinates each of the encoder's resolutions ([wheel, joint]) quantizes
+ENCODER_COORDINATES: dict[str, tuple[str, ...]] = {"wheel": ("phi_l", "phi_r"),
+                                                   "joint": ("q1", "q2")}
+
+
+def quantize(value, resolution):
+    """An encoder's reading: ``value`` rounded to the nearest multiple of ``resolution``
+    (a half up)."""
+    return resolution * ca.floor(value / resolution + 0.5)
+
+
+def encoder(coordinates: tuple[str, ...], resolution, name: str = "encoder"):
+    """The encoders' block (see the module docstring): ``coordinates`` the names of q's
+    entries in order, ``resolution`` = (wheel, joint) [rad] (or one number for both)."""
+    resolution = np.broadcast_to(np.asarray(resolution, dtype=float), (2,)).copy()
+    n = len(coordinates)
+    which = {c: i for i, kind in enumerate(ENCODER_COORDINATES)
+             for c in ENCODER_COORDINATES[kind]}
+
+    def out(t, x, u, P):
+        res = P["encoder_resolution"]
+        return ca.vertcat(*[quantize(u[j], res[which[c]]) if c in which else u[j]
+                            for j, c in enumerate(coordinates)])
+
+    law = Law.build("encoder", 0, n, ParamLayout(("encoder_resolution", (2,))), out)
+    return block(law, name=name, inputs=vec("q", n), outputs=vec("q_meas", n),
+                 params={"encoder_resolution": resolution}, feedthrough=True)
 
 
 def force_sensor(k: int = 1, tau: float = 1e-3, name: str = "sensor", bias=0.0,

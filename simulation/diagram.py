@@ -125,7 +125,8 @@ def build_diagram(scenario: Scenario, case: str = "nonadaptive",
     # the outputs carry the signal names (system.output_labels: 'q[0]', ..., 'e[0]', ...),
     # so input_output_response(...).outputs can be indexed by name (output_index)
     if scenario.sample_period is not None:  # a sampled-data loop: the torque held
-        blocks = sampled_blocks(blocks, scenario.delay)
+        blocks = sampled_blocks(blocks, scenario.delay,
+                                getattr(scenario, "encoder_resolution", None))
     system = ct.interconnect(blocks, inplist=[], outlist=outlist, outputs=outlist,
                              name=f"posforce_{case}", check_unused=False)
     # initial state: the plant's, then the adaptation's and sensor's

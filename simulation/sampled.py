@@ -85,7 +85,7 @@ import numpy as np
 
 from ..blocks.hold import DELAYS, hold
 from ..blocks.noise import NOISE_STATE, NoiseStream
-from ..blocks.ports import block, vec
+from ..blocks.ports import block
 from ..errors import IntegrationError
 from ..interrupts import sigint_deferred
 from .evaluate import CompiledDiagram
@@ -99,27 +99,66 @@ CHUNK_SAMPLES = (16, 1024)
 COINCIDE = 1e-9
 
 
-def sampled_blocks(blocks: list, delay: int) -> list:
+def _renamed(b, inputs: dict[str, str] | None = None, outputs: dict[str, str] | None = None,
+             name: str | None = None):
+    """A stateless feedthrough block ``b`` again with signals renamed (``{old: new}``)."""
+    def rename(labels, names):
+        out = []
+        for label in labels:
+            base, bracket, rest = label.partition("[")
+            out.append(names.get(base, base) + bracket + rest)
+        return out
+
+    return block(b.law, name=name or b.name, inputs=rename(b.input_labels, inputs or {}),
+                 outputs=rename(b.output_labels, outputs or {}), params=dict(b.params),
+                 feedthrough=True)
+
+
+#: the blocks that read the encoders' q_meas instead of q (the controllers)
+ENCODER_READERS = ("position", "force", "allocation")
+
+
+def sampled_blocks(blocks: list, delay: int, encoder_resolution=None) -> list:
     """The blocks of a sampled-data loop from those of the continuous one: the
     allocation's output renamed :data:`CONTROL_SIGNAL` and a hold (``delay`` samples of
     computation delay) from it to the allocation's former output.  (The adaptation
     block of a sampled-data loop is built as such:
-    ``adaptation_law(..., sample_period=T_s)``.)"""
+    ``adaptation_law(..., sample_period=T_s)``.)
+
+    With ``encoder_resolution`` ([wheel, joint] rad, ``[sensor] encoder_resolution``) the
+    controllers (:data:`ENCODER_READERS`) read the encoders' quantized coordinates
+    ``q_meas`` (:func:`posforce.blocks.sensor.encoder`) instead of q, and the position
+    controller's errors e, s from them are ``e_meas``, ``s_meas``; a second instance of
+    the position law (``position_true``, on the true q) gives the recorded e, s (and V)
+    of the true state, its torque and regressor unused.  Only the jumps read the
+    controllers' outputs: the quantization's steps are seen at the sample instants and
+    put no discontinuity into the integration."""
     if delay not in DELAYS:
         raise ValueError(f"[control] delay = {delay!r}: must be one of {DELAYS}")
+    quantized = encoder_resolution is not None
     out = []
     for b in blocks:
+        to_meas = {"q": "q_meas"} if quantized and b.name in ENCODER_READERS else {}
         if b.name == "allocation":
             base = b.output_labels[0].split("[")[0]
             n = b.noutputs
-            out.append(block(b.law, name=b.name, inputs=list(b.input_labels),
-                             outputs=vec(CONTROL_SIGNAL, n), params=dict(b.params),
-                             feedthrough=True))
+            out.append(_renamed(b, to_meas, {base: CONTROL_SIGNAL}))
             out.append(hold(n, delay, inputs=CONTROL_SIGNAL, outputs=base))
+        elif b.name == "position" and quantized:
+            out.append(_renamed(b, to_meas, {"e": "e_meas", "s": "s_meas"}))
+            out.append(_renamed(b, {}, {"u_p": "u_p_true", "Ys": "Ys_true"},
+                                name="position_true"))
+        elif to_meas:
+            out.append(_renamed(b, to_meas))
         else:
             out.append(b)
     if not any(s.name == "hold" for s in out):
         raise ValueError("sampled-data loop: the diagram has no allocation block to hold")
+    if quantized:
+        from ..blocks.sensor import encoder
+        from .scenario import COORDINATES
+
+        out.append(encoder(COORDINATES, encoder_resolution))
     return out
 
 
@@ -508,5 +547,5 @@ def _interval_integrator(engine, method: str, rtol: float, atol: float) -> ca.Fu
                          0.0, [1.0], opts)
 
 
-__all__ = ["CHUNK_SAMPLES", "CONTROL_SIGNAL", "SampledStepper", "initial_registers",
-           "noise_register", "sample_instants", "sampled_blocks"]
+__all__ = ["CHUNK_SAMPLES", "CONTROL_SIGNAL", "ENCODER_READERS", "SampledStepper",
+           "initial_registers", "noise_register", "sample_instants", "sampled_blocks"]

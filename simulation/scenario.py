@@ -15,7 +15,7 @@ Scenario files are TOML::
     [initial]     q, dq
     [adaptation]  unknowns, a_hat0_ratio, projection
     [loop]        force_loop, sensor_tau
-    [sensor]      bias, noise_std, seed
+    [sensor]      bias, noise_std, seed, encoder_resolution
     [actuators]   torque_limit, rate_limit, time_constant
     [control]     sample_period, delay
     [simulation]  horizon, rtol, atol, method, segments, output_dt
@@ -45,6 +45,10 @@ deviation of the Gaussian noise n_k added to the reading the controllers get at 
 sample instant, drawn from ``numpy.random.default_rng([sensor] seed)`` (an integer >= 0,
 0 by default; :mod:`posforce.blocks.noise`); a positive one needs the sensor loop and
 ``[control] sample_period`` (between samples nothing reads the sensor).
+``[sensor] encoder_resolution`` (absent by default: exact coordinates) is [wheel, joint]
+[rad] or one number for both, positive: on a sampled-data loop (it needs
+``[control] sample_period``) the controllers read the wheels' and the joints' angles
+rounded to it (:func:`posforce.blocks.sensor.encoder`).
 
 ``[control] sample_period`` (absent by default: the continuous loop) is T_s [s] of a
 sampled-data loop, 0 < T_s <= horizon: the controllers and the adaptation law act at
@@ -178,6 +182,8 @@ class Scenario:
     #: sample instant (0: none; the sampled-data sensor loop only) and its generator's seed
     sensor_noise_std: float = 0.0
     sensor_seed: int = 0
+    #: the encoders' resolution [rad], (2,) = (wheel, joint); None: exact coordinates
+    encoder_resolution: np.ndarray | None = None
     #: the actuators' torque limits tau_max [N m], (4,) in the order of u; None: no limits
     #: (no actuator block in the diagram)
     torque_limit: np.ndarray | None = None
@@ -221,7 +227,7 @@ TABLES: dict[str, tuple[str, ...]] = {
     "initial": ("q", "dq", "on_constraint"),
     "adaptation": ("unknowns", "a_hat0_ratio", "projection"),
     "loop": ("force_loop", "sensor_tau"),
-    "sensor": ("bias", "noise_std", "seed"),
+    "sensor": ("bias", "noise_std", "seed", "encoder_resolution"),
     "actuators": ("torque_limit", "rate_limit", "time_constant"),
     "control": ("sample_period", "delay"),
     "simulation": ("horizon", "rtol", "atol", "method", "segments", "output_dt", "engine"),
@@ -645,6 +651,10 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", source_text: str =
     if "noise_std" in tsen:
         noise_std = reader.number("sensor", "noise_std", tsen["noise_std"])
     sensor_seed = tsen.get("seed", base.sensor_seed)
+    encoder_resolution = base.encoder_resolution
+    if tsen.get("encoder_resolution") is not None and tsen.get("encoder_resolution") is not False:
+        encoder_resolution = reader.vector("sensor", "encoder_resolution",
+                                           tsen["encoder_resolution"], 2, scalar_ok=True)
     tact = tables.get("actuators", {})
     torque_limit = None
     if tact.get("torque_limit") is not None and tact.get("torque_limit") is not False:
@@ -703,6 +713,7 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", source_text: str =
         a_hat0_ratio=ratio, projection=projection,
         force_loop=force_loop, sensor_tau=sensor_tau, sensor_bias=sensor_bias,
         sensor_noise_std=noise_std, sensor_seed=sensor_seed,
+        encoder_resolution=encoder_resolution,
         torque_limit=torque_limit, rate_limit=rate_limit,
         actuator_time_constant=time_constant, sample_period=sample_period, delay=delay,
         horizon=horizon, rtol=rtol,
@@ -844,6 +855,18 @@ def _check_noise(s: Scenario, reader: _Reader) -> None:
     if sigma > 0 and s.sample_period is None:
         raise reader.fail(f"{where('sensor', 'noise_std', sigma)}: needs [control] "
                           "sample_period (the noise is drawn at the sample instants)")
+    res = s.encoder_resolution
+    if res is not None:
+        arr = np.asarray(res, dtype=float) if _is_numeric(res) else None
+        shown = _plain(res)
+        if arr is None or arr.shape != (2,) or not np.all(np.isfinite(arr)) or not np.all(
+                arr > 0):
+            raise reader.fail(f"{where('sensor', 'encoder_resolution', shown)}: expected "
+                              "[wheel, joint] positive numbers [rad] or one")
+        if s.sample_period is None:
+            raise reader.fail(f"{where('sensor', 'encoder_resolution', shown)}: needs "
+                              "[control] sample_period (the controllers read the encoders "
+                              "at the sample instants)")
 
 
 #: the most sample instants (horizon / sample_period) one sampled-data run may ask for
@@ -1170,7 +1193,9 @@ def scenario_to_dict(s: Scenario) -> dict:
         },
         "loop": {"force_loop": s.force_loop, "sensor_tau": float(s.sensor_tau)},
         "sensor": {"bias": _plain(np.asarray(s.sensor_bias, dtype=float)),
-                   "noise_std": float(s.sensor_noise_std), "seed": int(s.sensor_seed)},
+                   "noise_std": float(s.sensor_noise_std), "seed": int(s.sensor_seed),
+                   "encoder_resolution": None if s.encoder_resolution is None
+                   else _plain(np.asarray(s.encoder_resolution, dtype=float))},
         "control": {"sample_period": None if s.sample_period is None
                     else float(s.sample_period), "delay": int(s.delay)},
         "actuators": {"torque_limit": None if s.torque_limit is None
