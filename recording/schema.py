@@ -239,11 +239,14 @@ def adaptation_entities(unknowns) -> list[str]:
 
 def optional_entities(static: Mapping) -> list[str]:
     """The optional entities a recording of this static metadata holds (the actuators'
-    with ``[actuators] torque_limit``)."""
+    with ``[actuators] torque_limit``, ``/events`` with ``[constraint] unilateral``)."""
     scenario = static.get("scenario") or {}
+    out = []
     if (scenario.get("actuators") or {}).get("torque_limit") is not None:
-        return list(OPTIONAL_VECTOR_ENTITIES)
-    return []
+        out += list(OPTIONAL_VECTOR_ENTITIES)
+    if (scenario.get("constraint") or {}).get("unilateral"):  # its events' text log
+        out.append("/events")
+    return out
 
 
 def entity_paths(unknowns=()) -> list[str]:

@@ -429,6 +429,8 @@ class Recorder:
         data = dict(extra or {})
         with sigint_deferred():
             self.send_pending()
+            if "unilateral_events" in data:  # a unilateral floor: its events (/events)
+                self._log_events(data)
             self.rec.log(
                 "/meta/extra",
                 rr.TextDocument(json.dumps(jsonable(data), indent=1), media_type="text/plain"),
@@ -437,6 +439,18 @@ class Recorder:
             self.finished = True
             self.close()
         return self.path
+
+    def _log_events(self, data: Mapping) -> None:
+        """Every lift-off and landing of a unilateral floor as a text log on ``/events`` at
+        its time, and a last entry at the run's end with their count."""
+        for ev in data["unilateral_events"]:
+            self.rec.set_time(TIMELINE, duration=float(ev["t"]))
+            speed = ev.get("normal_velocity")
+            text = ev["kind"] + ("" if speed is None else f" (normal velocity {speed:.6g} m/s)")
+            self.rec.log("/events", rr.TextLog(f"{text} at t = {ev['t']:.9g} s"))
+        self.rec.set_time(TIMELINE, duration=float(data.get("t_end", 0.0)))
+        self.rec.log("/events", rr.TextLog(f"{data.get('lift_offs', 0)} lift-offs, "
+                                           f"{data.get('landings', 0)} landings"))
 
     def close(self) -> None:
         """Flush and close the sinks (without end-of-run data if ``finish`` was not called).

@@ -98,7 +98,8 @@ def build_diagram(scenario: Scenario, case: str = "nonadaptive",
     # has the states it had
     noisy = loop == "sensor" and float(getattr(scenario, "sensor_noise_std", 0.0)) > 0
     blocks = [
-        plant(true_model, alpha=scenario.alpha, beta=scenario.beta),
+        plant(true_model, alpha=scenario.alpha, beta=scenario.beta,
+              unilateral=getattr(scenario, "unilateral", False)),
         reference(model, scenario.reference, g.lambda_d),
         position_controller(model, as_matrix(g.Kp, 3), as_matrix(g.Kd, 3),
                             as_matrix(g.Lambda, 3), adaptive=adaptive),
@@ -141,6 +142,10 @@ def build_diagram(scenario: Scenario, case: str = "nonadaptive",
     for sys, off in zip(system.syslist, system.state_offset, strict=True):
         if sys.name == "plant":
             x0[off:off + 11] = np.concatenate((q0, dw0))
+            if sys.nstates > 11:  # a unilateral floor: the mode (posforce...unilateral)
+                from .unilateral import initial_mode
+
+                x0[off + 11] = initial_mode(true_model, q0)
         elif sys.name == "adaptation":
             x0[off:off + na] = scenario.a_hat0_ratio * a_true
         elif sys.name == "sensor":

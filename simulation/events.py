@@ -179,4 +179,14 @@ def _locate(flow, gval, p, t_a, x_a, t_b, candidates):
     return best
 
 
-__all__ = ["Event", "EventResult", "integrate_with_events"]
+def locate(flow, gval, p, t_a: float, x_a: np.ndarray, t_b: float, candidates
+           ) -> tuple[float, np.ndarray, int]:
+    """The earliest crossing in (t_a, t_b] among the event functions ``candidates``:
+    ``(t, x, index)``, by the iteration of :func:`integrate_with_events`.  ``flow(t0, H,
+    n, x0, p)`` gives the states at t0 + H k / n (k = 1..n), ``gval(t, x)`` the event
+    functions and their time derivatives (the unilateral floor,
+    :mod:`posforce.simulation.unilateral`, locates its lift-offs and landings with it)."""
+    return _locate(flow, gval, p, t_a, x_a, t_b, candidates)
+
+
+__all__ = ["Event", "EventResult", "integrate_with_events", "locate"]

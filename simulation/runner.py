@@ -766,6 +766,12 @@ def simulate(
                 stepper = SampledStepper(eng, scenario, diagram.x0, grid, method,
                                          auto=scenario.method == "auto")
                 method = stepper.name  # "auto": Adams (functional iteration) per sample
+            elif getattr(scenario, "unilateral", False):
+                from .unilateral import UnilateralStepper  # a floor that only pushes
+
+                stepper = UnilateralStepper(eng, scenario, diagram.x0, grid, method,
+                                            auto=scenario.method == "auto")
+                method = stepper.name  # "auto": BDF
             elif eng is not None and method in CVODES:
                 stepper = _CvodesStepper(eng, scenario, diagram.x0, grid, method,
                                          auto=scenario.method == "auto")
@@ -873,6 +879,8 @@ def simulate(
             "engine": "compiled" if eng is not None else "python",
             "force_loop": force_loop or scenario.force_loop,
         }
+        if hasattr(locals().get("stepper"), "report"):  # lift-offs, landings, ...
+            extra.update(stepper.report())
         summary = dict(extra)
         try:
             if t.size:

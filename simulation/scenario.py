@@ -162,6 +162,9 @@ class Scenario:
     #: constraint stabilization W(phi) = phi_dd + 2 alpha phi_d + beta^2 phi
     alpha: float = 10.0
     beta: float = 10.0
+    #: a floor that only pushes (the tip lifts off where the contact force would become
+    #: negative, posforce.simulation.unilateral); False: the bilateral constraint
+    unilateral: bool = False
     #: initial generalized coordinates (None: docs/conventions.md's, q_2r on the constraint)
     q0: np.ndarray | None = None
     #: initial generalized velocity (only its admissible part is used)
@@ -223,7 +226,7 @@ TABLES: dict[str, tuple[str, ...]] = {
     "plant": PARAM_NAMES,
     "gains": ("Kp", "Kd", "Lambda", "Kf", "K0", "K1", "Gamma", "lambda_d"),
     "reference": ("offset", "amplitude", "frequency", "phase"),
-    "constraint": ("phi", "constrained", "alpha", "beta"),
+    "constraint": ("phi", "constrained", "alpha", "beta", "unilateral"),
     "initial": ("q", "dq", "on_constraint"),
     "adaptation": ("unknowns", "a_hat0_ratio", "projection"),
     "loop": ("force_loop", "sensor_tau"),
@@ -556,6 +559,10 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", source_text: str =
         )
     alpha = reader.positive("constraint", "alpha", tc.get("alpha", base.alpha))
     beta = reader.positive("constraint", "beta", tc.get("beta", base.beta))
+    unilateral = tc.get("unilateral", base.unilateral)
+    if not isinstance(unilateral, bool):
+        raise reader.fail(f"{reader.where('constraint', 'unilateral', unilateral)}: "
+                          "expected true or false")
     n_zeta = N_W - k
 
     # ---------------------------------------------------------- [adaptation]
@@ -709,7 +716,7 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", source_text: str =
     scenario = Scenario(
         name=name, params=params, plant=plant_params, gains=gains, reference=reference,
         constraint=constraint, constrained=constrained, alpha=alpha, beta=beta,
-        q0=q0, dq0=dq0, on_constraint=on_constraint, unknowns=unknowns,
+        unilateral=unilateral, q0=q0, dq0=dq0, on_constraint=on_constraint, unknowns=unknowns,
         a_hat0_ratio=ratio, projection=projection,
         force_loop=force_loop, sensor_tau=sensor_tau, sensor_bias=sensor_bias,
         sensor_noise_std=noise_std, sensor_seed=sensor_seed,
@@ -902,6 +909,17 @@ def _check_control(s: Scenario, reader: _Reader) -> None:
                           "computation delay)")
     if d and T is None:
         raise reader.fail(f"{where('control', 'delay', d)}: needs [control] sample_period")
+    u = getattr(s, "unilateral", False)
+    if not isinstance(u, bool):
+        raise reader.fail(f"{where('constraint', 'unilateral', u)}: expected true or false")
+    if u and T is not None:
+        raise reader.fail(f"{where('constraint', 'unilateral', u)}: not with [control] "
+                          "sample_period (a unilateral floor runs the continuous loop)")
+    if u and (s.engine != "compiled"
+              or not (s.method == "auto" or s.method.startswith("cvodes"))):
+        raise reader.fail(f"{where('constraint', 'unilateral', u)}: needs [simulation] "
+                          f"engine = \"compiled\" and method = \"auto\" or cvodes-* "
+                          f"(not {s.engine!r}, {s.method!r})")
 
 
 def _is_numeric(value) -> bool:
@@ -1183,6 +1201,7 @@ def scenario_to_dict(s: Scenario) -> dict:
         "constraint": {
             "phi": list(s.constraint), "constrained": list(s.constrained),
             "alpha": float(s.alpha), "beta": float(s.beta),
+            "unilateral": bool(s.unilateral),
         },
         "initial": {"q": None if s.q0 is None else _plain(np.asarray(s.q0, dtype=float)),
                     "dq": _plain(np.asarray(s.dq0, dtype=float)),
