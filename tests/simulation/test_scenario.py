@@ -504,7 +504,8 @@ def test_actuator_limits_and_a_sensor_bias_are_read_and_round_trip():
     record = json.loads(json.dumps(scenario_to_dict(s)))
     assert record["actuators"] == {"torque_limit": [10.0, 20.5, 30.0, 40.0],
                                    "rate_limit": None, "time_constant": None}
-    assert record["sensor"] == {"bias": [-0.25], "noise_std": 0.0, "seed": 0}
+    assert record["sensor"] == {"bias": [-0.25], "noise_std": 0.0, "seed": 0,
+                                "encoder_resolution": None}
     assert scenario_from_dict(record) == s
     assert scenario_from_dict(record) != replace(s, torque_limit=np.array([10, 20.5, 30, 41.0]))
     # a number is every actuator's limit; no table, an empty one, or false: no limits
