@@ -79,6 +79,40 @@ _INTEGRATORS: dict[tuple[str, int], dict] = {}
 _MAPS: dict[tuple[str, int], dict] = {}
 
 
+#: the sizes of the mapped evaluations (points per call): n points are evaluated as the
+#: largest blocks that fit, so that few mapped Functions are ever built
+BLOCKS = (256, 32, 4, 1)
+
+
+class _Batch:
+    """One of the engine's Functions of ``(t, x, theta)`` mapped over ``n`` points with
+    ``theta`` shared (CasADi's ``reduce_in``: not repeated per point) and called through
+    a :class:`casadi.FunctionBuffer` on arrays of its own (no conversion to DM)."""
+
+    def __init__(self, f: ca.Function, n: int, nx: int, n_theta: int):
+        mapped = f.map(f"{f.name()}_{n}", "serial", n, [2], [])
+        if not all(mapped.sparsity_out(i).is_dense() for i in range(mapped.n_out())):
+            T, X = ca.MX.sym("t", 1, n), ca.MX.sym("x", nx, n)
+            P = ca.MX.sym("theta", n_theta)
+            mapped = ca.Function(f"{f.name()}_{n}_dense", [T, X, P],
+                                 [ca.densify(v) for v in mapped(T, X, P)])
+        self.f = mapped
+        self.t, self.x, self.theta = np.zeros(n), np.zeros((n, nx)), np.zeros(n_theta)
+        self.out = [np.zeros((n, mapped.nnz_out(i) // n)) for i in range(mapped.n_out())]
+        self.buffer, self.trigger = mapped.buffer()
+        for i, a in enumerate((self.t, self.x, self.theta)):
+            self.buffer.set_arg(i, memoryview(a))
+        for i, o in enumerate(self.out):
+            self.buffer.set_res(i, memoryview(o))
+
+    def __call__(self, ts: np.ndarray, xs: np.ndarray, theta: np.ndarray,
+                 outs: list[np.ndarray]) -> None:
+        self.t[:], self.x[:], self.theta[:] = ts, xs, theta
+        self.trigger()
+        for dst, src in zip(outs, self.out, strict=True):
+            dst[:] = src
+
+
 class NoLaw(Exception):
     """A block of the diagram has no CasADi law (a user's own Python block; its name is
     the message)."""
@@ -374,37 +408,52 @@ class Engine:
         """All blocks' outputs (system order) at (t, x)."""
         return np.asarray(self.fn["outputs"](float(t), x, self.theta)[0]).ravel()
 
-    def _mapped(self, name: str, n: int) -> ca.Function:
+    def _batch(self, name: str, n: int) -> _Batch:
         key = (name, n)
         if self.library is not None:  # shared by the engines of one library
             self._map = _MAPS.setdefault((str(self.library), threading.get_ident()), {})
-        if key not in self._map:
-            self._map[key] = self.fn[name].map(n)
-        return self._map[key]
+        batch = self._map.get(key)
+        if batch is None:
+            batch = self._map[key] = _Batch(self.fn[name], n, self.nx, self.layout.size)
+        return batch
+
+    def evaluate(self, name: str, ts: np.ndarray, xs: np.ndarray) -> list[np.ndarray]:
+        """The Function ``name`` (of ``(t, x, theta)``) at the times ``ts`` and states ``xs``
+        (n, nstates): each output as an (n, its entries in column-major order) array.
+
+        The points are evaluated in blocks of :data:`BLOCKS` points by mapped Functions
+        that take ``theta`` once (not repeated per point) through CasADi's buffers (no
+        conversion of the arrays)."""
+        ts = np.asarray(ts, dtype=float).ravel()
+        n = ts.size
+        xs = np.asarray(xs, dtype=float).reshape(n, self.nx)
+        f = self.fn[name]
+        outs = [np.empty((n, f.nnz_out(i))) for i in range(f.n_out())]
+        at = 0
+        while at < n:
+            size = next(b for b in BLOCKS if b <= n - at)
+            self._batch(name, size)(ts[at:at + size], xs[at:at + size], self.theta,
+                                    [o[at:at + size] for o in outs])
+            at += size
+        return outs
 
     def trace(self, ts: np.ndarray, xs: np.ndarray) -> dict[str, np.ndarray]:
         """The recorded signals at the states ``xs`` (n, nstates) at times ``ts``."""
         ts = np.asarray(ts, dtype=float).ravel()
         n = ts.size
-        if n == 0:
-            return signals_from(np.zeros((0, self.n_outputs)), self.idx, np.zeros(0),
-                                np.zeros((0, len(DRAWING), 3)))
-        xs = np.asarray(xs, dtype=float).reshape(n, self.nx)
-        y, V, pts = self._mapped("outputs", n)(ts[None, :], xs.T, self.theta)
-        pts = np.asarray(pts).reshape(len(DRAWING), n, 3, order="F").transpose(1, 0, 2)
-        return signals_from(np.asarray(y).T, self.idx, np.asarray(V).ravel(), pts)
+        y, V, pts = self.evaluate("outputs", ts, xs)
+        # each point's 6 x 3 drawing points, column by column
+        pts = pts.reshape(n, 3, len(DRAWING)).transpose(0, 2, 1)
+        return signals_from(y, self.idx, V.ravel(), pts)
 
     def monitor(self, ts: np.ndarray, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The monitored signals and their time derivatives, (n, n_monitored) each."""
-        ts = np.asarray(ts, dtype=float).ravel()
-        m, md = self._mapped("monitor", ts.size)(ts[None, :], np.asarray(xs).T, self.theta)
-        return np.asarray(m).T, np.asarray(md).T
+        m, md = self.evaluate("monitor", ts, xs)
+        return m, md
 
     def monitored(self, ts: np.ndarray, xs: np.ndarray) -> np.ndarray:
         """The monitored signals alone, (n, n_monitored)."""
-        ts = np.asarray(ts, dtype=float).ravel()
-        m = self._mapped("monitored", ts.size)(ts[None, :], np.asarray(xs).T, self.theta)
-        return np.asarray(m).T
+        return self.evaluate("monitored", ts, xs)[0]
 
     # ------------------------------------------------------------------ integrating
     def integrator(self, tau: tuple[float, ...], method: str, rtol: float, atol: float,
