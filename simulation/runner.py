@@ -13,30 +13,40 @@ The horizon is integrated on one of two engines (``[simulation] engine``, ``--en
   schedule of :mod:`posforce.simulation.evaluate`.
 
 CVODES integrates chunk by chunk, each over whole output intervals ending at a
-segment end (``horizon / segments``) or before it, sized so that a chunk takes a
-few hundredths of a second of wall time (a Ctrl-C is seen between chunks: what was
-integrated before it is kept).  The new points are traced (all block outputs, the
-Lyapunov function, the drawing points) and handed to the recorder at every segment
-end and at least every :data:`FLUSH_WALL_S` seconds of wall time.
+segment end (``horizon / segments``) or before it, sized by the CVODES steps of the chunk
+before (:data:`CHUNK_STEPS`; a run does not depend on the machine's load), so that a
+chunk takes a few hundredths of a second of wall time.  A Ctrl-C is seen between chunks
+and inside one (CasADi looks for it while CVODES evaluates the right-hand side, and the
+run ends as interrupted): what was integrated before the chunk is kept.  The new points
+are traced (all block outputs, the Lyapunov function, the drawing points) and handed to
+the recorder at every segment end and at least every :data:`FLUSH_WALL_S` seconds of
+wall time.
 
 Peaks over the whole transient (``RunResult.dense``): inside a chunk CVODES also
-reports the state at a finer grid (about two points per solver step, from its own
+reports the state at a finer grid (about one point per two solver steps, from its own
 interpolant); the monitored signals m (:data:`posforce.simulation.engine.MONITORED`)
-and their time derivatives m_dot = dm/dx f + dm/dt are evaluated there, every
-extremum inside a sub-interval is located as the root of the cubic Hermite
-interpolant's derivative, and where one would raise a signal's running peak (or
-extreme, for a_hat and lambda_h) CVODES integrates to that instant and the state there
-becomes a dense sample.  The peaks are taken over the grid and those samples.  Where
-the contact force lambda_h changes sign between two sub-samples, the negative one and
-the state at the located crossing are dense samples too (the negative-contact
-intervals of the summary start and end there).  On scipy's
-solvers the dense samples are every accepted step's end and its dense midpoint.
+are evaluated there, and where a sub-sample, or an extremum of the cubic Hermite
+interpolant of m and m_dot = dm/dx f + dm/dt between sub-samples, would raise a
+signal's running peak (or extreme, for a_hat and lambda_h), the extremum is located on
+a fine integration: CVODES from the sub-sample before it over those sub-intervals with
+:data:`FINE` outputs per sub-interval, the best fine sample and the root of the Hermite
+interpolant's derivative on a fine bracket beside it, the state there by the cubic
+Hermite interpolant of the state (values and right-hand side at the bracket's ends: on
+1/FINE of a sub-interval far below the solver's tolerance).  These are dense samples;
+the peaks are taken over the grid and them.  Where the contact force lambda_h may
+change sign between two sub-samples (a sign change, or a root of its Hermite
+interpolant), its crossings are located on the same fine integration: the fine samples
+either side and the states at the crossings are dense samples (the negative-contact
+intervals of the summary start and end there).  Candidates at most :data:`FINE_GAP`
+sub-intervals apart share one fine integration.  On scipy's solvers the dense samples
+are every accepted step's end and its dense midpoint.
 """
 
 from __future__ import annotations
 
 import re
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -74,7 +84,7 @@ MAX_STEPS_PER_CHUNK = 200_000
 FLUSH_WALL_S = 0.25
 #: the CVODES steps a chunk aims at (chunks grow below, shrink above): a few hundredths of
 #: a second of wall time, so a Ctrl-C is seen well within FLUSH_WALL_S
-CHUNK_STEPS = (500, 4000)
+CHUNK_STEPS = (2000, 8000)
 #: the finest sub-sampling of an output interval for the peaks (points per interval)
 MAX_SUBSAMPLES = 4096
 #: sub-samples per CVODES step on which the monitored signals' extrema are looked for
@@ -84,10 +94,13 @@ SUBSAMPLES_PER_STEP = 0.5
 #: the scenario's own tolerances it ends farther from the reference; these were chosen
 #: by benchmarks/accuracy.py so that the default run is at least as accurate as the
 #: numba engine's default was (final e, e_lambda, b_hat and the transient's peaks
-#: against a rtol-1e-12 reference)
+#: against a rtol-1e-12 reference); 5e-3 rather than 1e-2 since the chunks are longer
+#: (fewer CVODES restarts), so that the default run stays at least as accurate as with
+#: the short chunks at 1e-2 on both measures, with fewer evaluations
+#: (benchmarks/casadi_engine.py)
 AUTO_METHODS = {"nonadaptive": "cvodes-bdf", "adaptive": "cvodes-adams"}
 AUTO_SENSOR = "cvodes-bdf"
-AUTO_TOLERANCE_FACTOR = 1e-2
+AUTO_TOLERANCE_FACTOR = 5e-3
 
 
 def resolve_method(method: str, case: str, compiled: bool, force_loop: str = "exact") -> str:
@@ -316,10 +329,17 @@ class _PeakTracker:
 
 #: how close to a running peak a sampled local extremum must come to be located
 PEAK_MARGIN = 0.05
-#: root-finding steps of a located extremum, and the change of the instant (relative to
-#: its sub-interval) at which it stops
-REFINE_STEPS = 8
-REFINE_TOL = 1e-9
+#: output points per sub-interval of the fine integration that locates extrema and
+#: crossings (see :meth:`_CvodesStepper._fine`): on a bracket of 1/FINE of a sub-interval
+#: the cubic Hermite interpolants of the state and of a signal are accurate far below
+#: the solver's tolerance
+FINE = 32
+#: sub-intervals to locate in that are at most this many apart share one fine integration,
+#: which spans at most FINE_SPAN sub-intervals
+FINE_GAP = 2
+FINE_SPAN = 64
+#: output intervals of the first chunk
+FIRST_CHUNK = 1
 
 
 def _sub_grid(ts: np.ndarray, k: int) -> tuple[np.ndarray, tuple]:
@@ -329,16 +349,83 @@ def _sub_grid(ts: np.ndarray, k: int) -> tuple[np.ndarray, tuple]:
     n = (ts.size - 1) * k
     steps = np.diff(ts)
     if np.allclose(steps, steps[0], rtol=1e-9, atol=0):
-        tau = np.arange(1, n + 1) / n
-        return ts[0] + tau * (ts[-1] - ts[0]), tuple(tau.tolist())
+        tau = _uniform(n)
+        return ts[0] + np.asarray(tau) * (ts[-1] - ts[0]), tau
     fine = np.concatenate([np.linspace(a, b, k + 1)[1:] for a, b in zip(ts[:-1], ts[1:],
                                                                          strict=True)])
     return fine, tuple(np.round((fine - ts[0]) / (ts[-1] - ts[0]), 15).tolist())
 
 
+_UNIFORM: dict[int, tuple] = {}
+
+
+def _uniform(n: int) -> tuple:
+    """The normalized output instants j / n, j = 1..n (one tuple per n: the integrators'
+    cache key)."""
+    tau = _UNIFORM.get(n)
+    if tau is None:
+        tau = _UNIFORM[n] = tuple((np.arange(1, n + 1) / n).tolist())
+    return tau
+
+
 def _pow2(n: int) -> int:
     """The power of two at or above n (few distinct sub-grids: few integrators built)."""
     return 1 << max(0, int(np.ceil(np.log2(max(n, 1)))))
+
+
+def _hermite(t, ta: float, xa: np.ndarray, fa: np.ndarray, tb: float, xb: np.ndarray,
+             fb: np.ndarray) -> np.ndarray:
+    """The cubic Hermite interpolant of the values ``xa``, ``xb`` and slopes ``fa``, ``fb``
+    at the ends of [ta, tb], at ``t``."""
+    h = tb - ta
+    s = (t - ta) / h
+    s2, s3 = s * s, s * s * s
+    return ((2 * s3 - 3 * s2 + 1) * xa + (s3 - 2 * s2 + s) * h * fa
+            + (3 * s2 - 2 * s3) * xb + (s3 - s2) * h * fb)
+
+
+def _cubic_roots(y0: float, y1: float, d0: float, d1: float, sign_change: bool) -> np.ndarray:
+    """The roots in (0, 1) of the cubic Hermite interpolant of values ``y0``, ``y1`` and
+    (interval-scaled) slopes ``d0``, ``d1`` on [0, 1]; where the values change sign and
+    the interpolant has no root there, the linear one."""
+    c2 = 3.0 * (y1 - y0) - 2.0 * d0 - d1
+    c3 = 2.0 * (y0 - y1) + d0 + d1
+    coeffs = np.array([c3, c2, d0, y0])
+    if not np.all(np.isfinite(coeffs)) or not np.any(coeffs):
+        return np.zeros(0)
+    roots = np.roots(np.trim_zeros(coeffs, "f")) if np.any(coeffs[:3]) else np.zeros(0)
+    roots = np.sort(roots[np.abs(roots.imag) <= 1e-9].real)
+    roots = roots[(roots > 0.0) & (roots < 1.0)]
+    if sign_change and roots.size == 0:
+        roots = np.array([y0 / (y0 - y1)])
+    return roots
+
+
+def _crossing_candidates(lam: np.ndarray) -> tuple[list[int], np.ndarray]:
+    """The intervals between samples of lambda_h where it may cross zero: a change of sign,
+    or beside a discrete local minimum of |lambda_h| (two crossings between samples of
+    one sign); and where it is negative."""
+    finite = np.isfinite(lam)
+    neg = finite & (lam < 0)
+    intervals = set(np.flatnonzero(neg[:-1] != neg[1:]).tolist())
+    a = np.abs(lam)
+    if a.size >= 3:
+        low = np.flatnonzero((a[1:-1] <= a[:-2]) & (a[1:-1] <= a[2:])) + 1
+        intervals.update((low - 1).tolist())
+        intervals.update(low.tolist())
+    return sorted(i for i in intervals if finite[i] and finite[i + 1]), neg
+
+
+def _groups(intervals: list[int]) -> list[tuple[int, int]]:
+    """Runs ``[start, end)`` of the sorted sub-interval indices ``intervals``, joined where
+    at most :data:`FINE_GAP` apart and at most :data:`FINE_SPAN` long."""
+    out: list[list[int]] = []
+    for i in intervals:
+        if out and i <= out[-1][1] + FINE_GAP and i + 1 - out[-1][0] <= FINE_SPAN:
+            out[-1][1] = max(out[-1][1], i + 1)
+        else:
+            out.append([i, i + 1])
+    return [(a, b) for a, b in out]
 
 
 class _CvodesStepper:
@@ -359,13 +446,12 @@ class _CvodesStepper:
         self.gi = 0
         self.t = 0.0
         self.done = grid.size <= 1
-        self.intervals = 1  # output intervals of the next chunk (grows and shrinks)
+        self.intervals = FIRST_CHUNK  # output intervals of the next chunk (grows and shrinks)
         self.sub = 4  # sub-samples per output interval
         self.nfev = 0
         self.nsteps = 0
         self.peaks = _PeakTracker(engine)
-        m, _ = engine.monitor(np.zeros(1), self.x[None, :])
-        self.peaks.record(m)
+        self.peaks.record(engine.monitored(np.zeros(1), self.x[None, :]))
 
     def reached(self) -> float:
         return self.t
@@ -376,26 +462,63 @@ class _CvodesStepper:
     def _integrate(self, t0: float, H: float, tau: tuple, x0: np.ndarray) -> np.ndarray:
         e = self.engine
         F = e.integrator(tau, self.method, self.rtol, self.atol, MAX_STEPS_PER_CHUNK)
+        # CasADi looks for a Ctrl-C while CVODES evaluates the right-hand side: it ends
+        # the call with CV_RHSFUNC_FAIL and writes "rhs failed: KeyboardInterrupt" to
+        # sys.stderr; in the main thread (where Ctrl-C arrives) that line is held here
+        # and the Ctrl-C is raised as such (any other text goes on to stderr)
+        held = _Held() if threading.current_thread() is threading.main_thread() else None
+        saved = sys.stderr
+        failure = None
         try:
-            out = F(x0=x0, p=np.concatenate([e.theta, [t0, H]]))
-        except RuntimeError as exc:
-            raise _cvodes_failure(exc, t0, self.name) from None
+            if held is not None:
+                sys.stderr = held
+            try:
+                out = F(x0=x0, p=np.concatenate([e.theta, [t0, H]]))
+            except RuntimeError as exc:
+                failure = exc
+        finally:
+            if held is not None:
+                sys.stderr = saved
+        if held is not None and held.text:
+            if "KeyboardInterrupt" in held.text:
+                raise KeyboardInterrupt
+            saved.write(held.text)
+        if failure is not None:
+            raise _cvodes_failure(failure, t0, self.name) from None
         st = F.stats()
         self.nfev += int(st.get("nfevals", 0))
         self.nsteps += int(st.get("nsteps", 0))
+        X = np.asarray(out["xf"]).T
         if self.nfev > MAX_EVALS:
+            # the budget spent on a state running away is a divergence, said as such
+            bad = ~np.isfinite(X).all(axis=1) | (np.abs(X) > MAX_STATE).any(axis=1)
+            if np.any(bad):
+                at = t0 + H * float(tau[int(np.argmax(bad))])
+                raise IntegrationError(f"the state diverged at t = {at:.4g} s "
+                                       f"(|x| > {MAX_STATE:g})")
             raise BudgetExceeded(f"more than {MAX_EVALS} right-hand-side evaluations at "
                                  f"t = {t0 + H:.6g} s")
-        return np.asarray(out["xf"]).T
+        return X
 
-    def _locate(self, ts, m, md, pairs) -> list[tuple[float, int, int]]:
+    def _fine(self, t_a: float, x_a: np.ndarray, t_b: float, count: int
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """CVODES from ``(t_a, x_a)`` to ``t_b`` (``count`` sub-intervals) with
+        :data:`FINE` outputs per sub-interval or more: the times and states, the start
+        included."""
+        n = FINE * _pow2(count)
+        X = self._integrate(t_a, t_b - t_a, _uniform(n), x_a)
+        ft = t_a + (t_b - t_a) * np.arange(n + 1) / n
+        ft[-1] = t_b
+        return ft, np.vstack([x_a[None, :], X])
+
+    def _locate(self, ts, m, md, pairs) -> list[tuple[int, int, int]]:
         """The extrema of the Hermite interpolants on the intervals ``pairs`` (index of the
         interval's start in ``ts``) that would raise a running peak, the largest per
-        signal and direction: (t*, start index, column)."""
+        signal and direction: (start index, column, direction +1 / -1)."""
         tr = self.peaks
-        ivals, cols, tstar, value = _Hermite.extrema(ts, m, md)
+        ivals, cols, _, value = _Hermite.extrema(ts, m, md)
         keep = np.isin(ivals, np.asarray(pairs))
-        ivals, cols, tstar, value = ivals[keep], cols[keep], tstar[keep], value[keep]
+        ivals, cols, value = ivals[keep], cols[keep], value[keep]
         found = []
         for sign in (1, -1):
             if sign > 0:
@@ -408,107 +531,100 @@ class _CvodesStepper:
             for col in np.unique(cols[up]):
                 sel = np.flatnonzero(up & (cols == col))
                 k = sel[np.argmax(score[sel])]
-                found.append((float(tstar[k]), int(ivals[k]), int(col)))
+                found.append((int(ivals[k]), int(col), sign))
         return sorted(set(found))
 
-    def _refine(self, t_a: float, x_a: np.ndarray, t_b: float, x_b: np.ndarray,
-                tstar: float, col: int) -> tuple[float, np.ndarray]:
-        """The instant in (t_a, t_b) where the monitored signal ``col`` has its extremum:
-        from the Hermite estimate ``tstar``, CVODES integrates to the estimate, m_dot
-        there replaces the end of the bracket of the same sign, and the Hermite root of
-        the smaller bracket is the next estimate (:data:`REFINE_STEPS` at most, until the
-        estimate moves less than :data:`REFINE_TOL` of the interval)."""
+    def _extremum(self, ft: np.ndarray, fx: np.ndarray, fm: np.ndarray, col: int,
+                  sign: int, lo: int, hi: int) -> list[tuple[float, np.ndarray]]:
+        """The extremum of the monitored signal ``col`` (its largest score, or for
+        ``sign`` -1 its smallest value) among the fine samples ``lo..hi``, as dense
+        samples: that sample, and where the cubic Hermite interpolant of the signal (its
+        values and m_dot) on a fine bracket beside it has a better extremum, the state
+        there by the cubic Hermite interpolant of the state (values and the right-hand
+        side at the bracket's ends)."""
+        signed = bool(self.peaks.signed[col])
+
+        def score(v):
+            return (v if signed else np.abs(v)) if sign > 0 else -v
+
+        f = lo + int(np.argmax(score(fm[lo:hi + 1, col])))
+        out = [(float(ft[f]), fx[f])]
+        nb = [j for j in (f - 1, f, f + 1) if 0 <= j < ft.size]
+        if len(nb) < 2:
+            return out
         e = self.engine
-        m2, md2 = e.monitor(np.array([t_a, t_b]), np.vstack([x_a, x_b]))
-        ma, mda = m2[:, col].copy(), md2[:, col].copy()
-        width = t_b - t_a
-        x_star = x_a
-        for _ in range(REFINE_STEPS):
-            h = tstar - t_a
-            x_star = self._integrate(t_a, h, (1.0,), x_a)[-1] if h > 0 else x_a
-            m_s, md_s = (v[0, col] for v in e.monitor(np.array([tstar]), x_star[None, :]))
-            if md_s == 0.0:
-                break
-            if np.sign(md_s) == np.sign(mda[0]):
-                t_a, x_a = tstar, x_star
-                ma, mda = np.array([m_s, ma[1]]), np.array([md_s, mda[1]])
-            else:
-                t_b, x_b = tstar, x_star
-                ma, mda = np.array([ma[0], m_s]), np.array([mda[0], md_s])
-            if np.sign(mda[0]) == np.sign(mda[1]):
-                break
-            _, cols, roots, _ = _Hermite.extrema(np.array([t_a, t_b]), ma[:, None], mda[:, None])
-            if roots.size == 0:
-                break
-            new = float(roots[0])
-            moved = abs(new - tstar)
-            tstar = new
-            if moved <= REFINE_TOL * width:
-                h = tstar - t_a
-                x_star = self._integrate(t_a, h, (1.0,), x_a)[-1] if h > 0 else x_a
-                break
-        return tstar, x_star
+        _, md = e.monitor(ft[nb], fx[nb])
+        slopes = e.evaluate("rhs", ft[nb], fx[nb])[0]
+        _, _, tstar, value = _Hermite.extrema(ft[nb], fm[nb][:, [col]], md[:, [col]])
+        if tstar.size:
+            k = int(np.argmax(score(value)))
+            if score(value[k]) > score(fm[f, col]):
+                a = int(np.searchsorted(ft[nb], tstar[k]) - 1)
+                a = min(max(a, 0), len(nb) - 2)
+                j0, j1 = nb[a], nb[a + 1]
+                out.append((float(tstar[k]), _hermite(tstar[k], ft[j0], fx[j0], slopes[a],
+                                                      ft[j1], fx[j1], slopes[a + 1])))
+        return out
 
-    def _crossings(self, ts: np.ndarray, xs: np.ndarray, m: np.ndarray
-                   ) -> list[tuple[float, np.ndarray]]:
-        """The zero crossings of the contact force lambda_h between the sub-samples ``ts``
-        (states ``xs``, monitored signals ``m``), as dense samples.
-
-        Where the sign changes between two sub-samples, and beside every sub-sample at
-        which |lambda_h| has a discrete local minimum (where two crossings could lie
-        between samples of the same sign), the cubic Hermite interpolant of lambda_h
-        (values and m_dot at both ends) is solved for its roots in the sub-interval;
-        CVODES integrates to each root and to the midpoint between two roots, and those
-        states, with the sub-samples at both ends, are the dense samples.
-        So the negative-contact intervals of the summary
-        (:func:`posforce.simulation.metrics.negative_intervals`) start and end at
-        located crossings, not at the output grid; a crossing the interpolant does not
-        have is not seen."""
+    def _crossing_intervals(self, ts: np.ndarray, xs: np.ndarray, m: np.ndarray) -> list[int]:
+        """The sub-intervals of the sub-samples ``ts`` in which the contact force lambda_h
+        may cross zero: where its sign changes, and beside every sub-sample at which
+        |lambda_h| has a discrete local minimum where the cubic Hermite interpolant
+        (values and m_dot at both ends) has a root."""
         sl = self.peaks.slices["lambda_h"]
         if sl.stop - sl.start == 0 or ts.size < 2:
             return []
-        lam = m[:, sl.start]
-        finite = np.isfinite(lam)
-        neg = finite & (lam < 0)
-        intervals = set(np.flatnonzero(neg[:-1] != neg[1:]).tolist())
-        a = np.abs(lam)
-        if a.size >= 3:
-            low = np.flatnonzero((a[1:-1] <= a[:-2]) & (a[1:-1] <= a[2:])) + 1
-            intervals.update((low - 1).tolist())
-            intervals.update(low.tolist())
-        intervals = sorted(i for i in intervals if finite[i] and finite[i + 1])
+        col = sl.start
+        intervals, neg = _crossing_candidates(m[:, col])
         if not intervals:
             return []
         ends = sorted({j for i in intervals for j in (i, i + 1)})
         where = {j: n for n, j in enumerate(ends)}
         mm, md = self.engine.monitor(ts[ends], xs[ends])
-        col = sl.start
+        out = []
+        for i in intervals:
+            ia, ib = where[i], where[i + 1]
+            h = float(ts[i + 1] - ts[i])
+            if _cubic_roots(mm[ia, col], mm[ib, col], md[ia, col] * h, md[ib, col] * h,
+                            bool(neg[i] != neg[i + 1])).size:
+                out.append(i)
+        return out
+
+    def _crossings(self, ft: np.ndarray, fx: np.ndarray, fm: np.ndarray
+                   ) -> list[tuple[float, np.ndarray]]:
+        """The zero crossings of lambda_h between the fine samples ``ft`` (states ``fx``,
+        monitored signals ``fm``), as dense samples: where the cubic Hermite interpolant of
+        lambda_h on a fine bracket has roots (:func:`_crossing_candidates`), the bracket's
+        two samples (the signs either side), the roots and between two roots the midpoint
+        (the sign there), these at the cubic Hermite interpolant of the state.
+
+        So the negative-contact intervals of the summary
+        (:func:`posforce.simulation.metrics.negative_intervals`) start and end at
+        located crossings, not at the output grid."""
+        col = self.peaks.slices["lambda_h"].start
+        intervals, neg = _crossing_candidates(fm[:, col])
+        if not intervals:
+            return []
+        ends = sorted({j for i in intervals for j in (i, i + 1)})
+        where = {j: n for n, j in enumerate(ends)}
+        e = self.engine
+        mm, md = e.monitor(ft[ends], fx[ends])
+        slopes = e.evaluate("rhs", ft[ends], fx[ends])[0]
         out: list[tuple[float, np.ndarray]] = []
         for i in intervals:
             ia, ib = where[i], where[i + 1]
-            t_a, h = float(ts[i]), float(ts[i + 1] - ts[i])
-            y0, y1 = mm[ia, col], mm[ib, col]
-            d0, d1 = md[ia, col] * h, md[ib, col] * h
-            c2 = 3.0 * (y1 - y0) - 2.0 * d0 - d1
-            c3 = 2.0 * (y0 - y1) + d0 + d1
-            coeffs = np.array([c3, c2, d0, y0])
-            if not np.all(np.isfinite(coeffs)) or not np.any(coeffs):
-                continue
-            roots = np.roots(coeffs)
-            roots = np.sort(roots[np.abs(roots.imag) <= 1e-9].real)
-            roots = roots[(roots > 0.0) & (roots < 1.0)]
-            if neg[i] != neg[i + 1] and roots.size == 0:
-                roots = np.array([y0 / (y0 - y1)])  # the interpolant misses it: linear
+            t_a, h = float(ft[i]), float(ft[i + 1] - ft[i])
+            roots = _cubic_roots(mm[ia, col], mm[ib, col], md[ia, col] * h, md[ib, col] * h,
+                                 bool(neg[i] != neg[i + 1]))
             if roots.size == 0:
                 continue
-            # both ends (the signs on either side of the crossings), the roots, and
-            # between two roots the midpoint (the sign there)
-            out.extend(((float(ts[i]), xs[i]), (float(ts[i + 1]), xs[i + 1])))
+            out.extend(((t_a, fx[i]), (float(ft[i + 1]), fx[i + 1])))
             stops = list(roots) + [0.5 * (r0 + r1) for r0, r1 in zip(roots[:-1], roots[1:],
                                                                     strict=True)]
-            stops = sorted(float(v) for v in stops if 0.0 < v < 1.0)
-            X = self._integrate(t_a, h, tuple(stops), xs[i])
-            out.extend((t_a + v * h, X[n]) for n, v in enumerate(stops))
+            for v in sorted(float(v) for v in stops if 0.0 < v < 1.0):
+                tv = t_a + v * h
+                out.append((tv, _hermite(tv, t_a, fx[i], slopes[ia], float(ft[i + 1]),
+                                         fx[i + 1], slopes[ib])))
         return out
 
     def advance(self, t_stop: float):
@@ -521,12 +637,12 @@ class _CvodesStepper:
         k = self.sub
         fine_t, tau = _sub_grid(ts, k)
         X = self._integrate(t0, H, tau, self.x)
+        steps = self.nsteps - steps0
         n_int = ge - gi
         # SUBSAMPLES_PER_STEP sub-samples per solver step (where extrema are looked for;
         # each is then located by root finding); a chunk whose steps outnumber its
         # sub-samples by more is integrated again on a finer sub-grid
-        need = int(min(MAX_SUBSAMPLES,
-                       np.ceil(SUBSAMPLES_PER_STEP * (self.nsteps - steps0) / n_int)))
+        need = int(min(MAX_SUBSAMPLES, np.ceil(SUBSAMPLES_PER_STEP * steps / n_int)))
         if need > 2 * k and k < MAX_SUBSAMPLES:
             self.sub = k = _pow2(max(need, 1))
             fine_t, tau = _sub_grid(ts, k)
@@ -543,33 +659,43 @@ class _CvodesStepper:
             raise IntegrationError(f"the state diverged at t = {fine_t[first]:.4g} s "
                                    f"(|x| > {MAX_STATE:g})")
         xs = X[k - 1::k]
-        # the peaks: sub-samples and located extrema that would raise a running peak
+        # the peaks: sub-samples that would raise a running peak, and the extrema between
+        # sub-samples that would, located on a fine integration over their sub-intervals
         all_t = np.concatenate([[t0], fine_t])
         all_x = np.vstack([self.x[None, :], X])
         m = self.engine.monitored(all_t, all_x)
         self.peaks.record(m[k::k])
         samples, around = self.peaks.candidates(m)
-        dense_t = [all_t[i] for i in samples]
-        dense_x = [all_x[i] for i in samples]
+        dense = [(float(all_t[i]), all_x[i]) for i in samples]
+        last = all_t.size - 1  # sub-intervals 0 .. last - 1
+        targets: list[tuple[int, int, int]] = []
         if around:
             near = sorted({j for i in around for j in (i - 1, i, i + 1) if 0 <= j < all_t.size})
-            near_t, near_x = all_t[near], all_x[near]
-            nm, nmd = self.engine.monitor(near_t, near_x)
+            nm, nmd = self.engine.monitor(all_t[near], all_x[near])
             # intervals between consecutive neighbours only
             pairs = [n for n in range(len(near) - 1) if near[n + 1] == near[n] + 1]
-            located = self._locate(near_t, nm, nmd, pairs)
-            for tstar, j, col in located:
-                tstar, xstar = self._refine(float(near_t[j]), near_x[j], float(near_t[j + 1]),
-                                            near_x[j + 1], tstar, col)
-                dense_t.append(tstar)
-                dense_x.append(xstar)
-        for tc, xc in self._crossings(all_t, all_x, m):
-            dense_t.append(tc)
-            dense_x.append(xc)
-        if dense_t:
-            order = np.argsort(dense_t, kind="stable")
-            dt = np.asarray(dense_t)[order]
-            dx = np.asarray(dense_x)[order]
+            targets = [(near[j], col, sign)
+                       for j, col, sign in self._locate(all_t[near], nm, nmd, pairs)]
+        crossing = self._crossing_intervals(all_t, all_x, m)
+        wanted = set(crossing)
+        for i, _, _ in targets:  # with the sub-intervals beside it
+            wanted.update(range(max(i - 1, 0), min(i + 2, last)))
+        for g0, g1 in _groups(sorted(wanted)):
+            ft, fx = self._fine(float(all_t[g0]), all_x[g0], float(all_t[g1]), g1 - g0)
+            fm = self.engine.monitored(ft, fx)
+            for i, col, sign in targets:
+                if g0 <= i < g1:
+                    lo = int(np.searchsorted(ft, all_t[max(i - 1, g0)]))
+                    hi = int(np.searchsorted(ft, all_t[min(i + 2, g1)]))
+                    dense.extend(self._extremum(ft, fx, fm, col, sign, lo,
+                                                min(hi, ft.size - 1)))
+            if any(g0 <= i < g1 for i in crossing):
+                dense.extend(self._crossings(ft, fx, fm))
+        if dense:
+            dt = np.array([d[0] for d in dense])
+            dx = np.array([d[1] for d in dense])
+            order = np.argsort(dt, kind="stable")
+            dt, dx = dt[order], dx[order]
             keep = np.concatenate([[True], np.diff(dt) > 0])
             dt, dx = dt[keep], dx[keep]
             self.peaks.record(self.engine.monitored(dt, dx))
@@ -581,12 +707,27 @@ class _CvodesStepper:
         self.done = ge >= grid.size - 1
         # the next chunk's size from this one's CVODES steps (not from wall time: a run is
         # the same whatever the machine's load, so a point of a sweep rerun is the same)
-        steps = self.nsteps - steps0
-        if steps < CHUNK_STEPS[0]:
-            self.intervals = min(self.intervals * 2, 4096)
-        elif steps > CHUNK_STEPS[1]:
-            self.intervals = max(self.intervals // 2, 1)
+        # (the steps of its first pass: a chunk outside CHUNK_STEPS is followed by one of
+        # about their geometric mean, by a power of two, at most 16 times longer)
+        if not CHUNK_STEPS[0] <= steps <= CHUNK_STEPS[1]:
+            aim = np.sqrt(CHUNK_STEPS[0] * CHUNK_STEPS[1]) / max(steps, 1)
+            factor = 2.0 ** min(4, max(-1, round(float(np.log2(aim)))))
+            self.intervals = int(min(max(self.intervals * factor, 1), 4096))
         return (ts[1:].copy(), xs.copy()), (dt, dx)
+
+
+class _Held:
+    """Text written to ``sys.stderr`` while it is held back (:meth:`_CvodesStepper._integrate`)."""
+
+    def __init__(self):
+        self.text = ""
+
+    def write(self, text: str) -> int:
+        self.text += text
+        return len(text)
+
+    def flush(self) -> None:
+        """Nothing to flush."""
 
 
 class _Stepper:
@@ -830,7 +971,10 @@ def simulate(
             # from here to the recording's end-of-run data a Ctrl-C is held back (and raised
             # after it): what was integrated is traced, summarized and recorded in any case
             held = hold_sigint()
-            if status == "completed":
+            # a failed run keeps the whole chunks integrated before the failure too (the
+            # chunk that failed is not among them): what it records does not depend on
+            # when the last flush happened to be
+            if status in ("completed", "failed"):
                 try:
                     flush()
                 except (KeyboardInterrupt, SystemError) as exc:  # Ctrl-C in the last flush
@@ -838,9 +982,10 @@ def simulate(
                         raise
                     status, message = "interrupted", "interrupted (Ctrl-C)"
                 except IntegrationError as exc:  # the reference's residual, say
-                    status, message = "failed", str(exc).splitlines()[0]
+                    if status == "completed":
+                        status, message = "failed", str(exc).splitlines()[0]
             if status != "completed":
-                # points integrated since the last flush are dropped
+                # (interrupted) points integrated since the last flush are dropped
                 pending_t.clear(), pending_x.clear(), peak_t.clear(), peak_x.clear()
             if recorder is not None and hasattr(recorder, "send_pending"):
                 # a recorder that batches its sends (posforce.recording.writer.Recorder)
