@@ -13,7 +13,9 @@ For the paper's 20 s scenario, both cases:
   the compiled Function, the numba engine's old default (scipy's BDF / RK45 on the same
   Function: the compiled ones were scipy's step for step, so their accuracy is this
   row's), and the python engine (python-control's blocks evaluating
-  their casadi.Functions one by one, LSODA);
+  their casadi.Functions one by one, LSODA); and the lower bound of the default run:
+  CVODES alone, one call over the horizon with the output grid (the same compiled
+  Function, method and tolerances; no chunks, no peaks, no tracing);
 * accuracy: each run's final e, e_lambda, b_hat and its transient peaks (the summary's,
   over the whole transient) against a reference run at rtol 1e-12 (CVODES Adams at
   AUTO_TOLERANCE_FACTOR of it, i.e. 1e-14), as the largest relative deviation.
@@ -116,6 +118,21 @@ def main() -> int:
         ("numba's old default (scipy's, same steps)", {"method": "OLD"}),
         ("python engine, LSODA (once)", {"engine": "python"}),
     ]
+    def bare(case):
+        """CVODES alone over the horizon (the default run's method and tolerances): wall s."""
+        eng = Engine(build_diagram(s, case))
+        grid = np.arange(0.0, s.horizon + 0.5 * s.output_dt, s.output_dt)
+        n = grid.size - 1
+        tau = tuple((np.arange(1, n + 1) / n).tolist())
+        f = runner.AUTO_TOLERANCE_FACTOR
+        F = eng.integrator(tau, runner.CVODES[runner.AUTO_METHODS[case]], s.rtol * f,
+                           s.atol * f, runner.MAX_STEPS_PER_CHUNK)
+        p = np.concatenate([eng.theta, [0.0, float(grid[-1])]])
+        x0 = build_diagram(s, case).x0
+        t0 = time.perf_counter()
+        F(x0=x0, p=p)
+        return time.perf_counter() - t0, int(F.stats()["nfevals"])
+
     for case in ("nonadaptive", "adaptive"):
         ref = run(case, rtol=1e-12, atol=1e-14, method="cvodes-adams")
         method = runner.AUTO_METHODS[case]
@@ -134,6 +151,8 @@ def main() -> int:
                 w = r.summary["integration_wall_s"]
                 best[label] = min(best.get(label, np.inf), w)
                 runs[label] = r
+            w, evals = bare(case)
+            best["bare"] = min(best.get("bare", np.inf), w)
         print(f"\n{case} ({method} in auto; reference: cvodes-adams at rtol 1e-12)")
         print(f"  {'path':<42}{'integration s':>14}{'RHS evals':>11}{'final dev.':>12}"
               f"{'peak dev.':>11}")
@@ -142,6 +161,12 @@ def main() -> int:
             fin, pk = deviation(r, ref)
             print(f"  {label:<42}{best[label]:>14.4f}{r.summary['rhs_evaluations']:>11}"
                   f"{fin:>12.2e}{pk:>11.2e}")
+        print(f"  {'CVODES alone (lower bound of the default)':<42}{best['bare']:>14.4f}"
+              f"{evals:>11}{'-':>12}{'-':>11}")
+        r = runs["auto (default), C"]
+        print(f"  default run: integration {best['auto (default), C']:.4f} s = "
+              f"{best['auto (default), C'] / best['bare']:.1f} x CVODES alone; its tracing "
+              f"{r.summary['trace_wall_s']:.4f} s (last run)")
     return 0
 
 
