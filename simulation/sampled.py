@@ -16,6 +16,10 @@ sampled-data loop (:func:`sampled_blocks`, called by
   a_hat is held between samples.  As T_s -> 0 the sampled loop converges to the
   continuous one at order 1 (``tests/simulation/test_sampled.py`` fits the order).
 
+With ``[sensor] encoder_resolution`` the controllers read the wheels' and joints' angles
+quantized (:func:`sampled_blocks`); with ``[sensor] noise_std`` the force sensor's
+reading at t_k carries a Gaussian draw (below).
+
 The held values and a_hat are states with zero dynamics that only the engine's
 ``jump(t, x, theta) -> x+`` changes (:mod:`posforce.simulation.engine`: every block's
 :attr:`~posforce.blocks.ports.Law.jump` with its inputs computed from the state before the
@@ -130,7 +134,9 @@ def sampled_blocks(blocks: list, delay: int, encoder_resolution=None) -> list:
     ``q_meas`` (:func:`posforce.blocks.sensor.encoder`) instead of q, and the position
     controller's errors e, s from them are ``e_meas``, ``s_meas``; a second instance of
     the position law (``position_true``, on the true q) gives the recorded e, s (and V)
-    of the true state, its torque and regressor unused.  Only the jumps read the
+    of the true state, its torque and regressor unused.  (On the exact force loop the
+    force controller's lam_free, lam_gain, the plant's own contact-force map, stay the
+    true state's.)  Only the jumps read the
     controllers' outputs: the quantization's steps are seen at the sample instants and
     put no discontinuity into the integration."""
     if delay not in DELAYS:

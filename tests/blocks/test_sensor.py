@@ -76,3 +76,24 @@ def test_the_noise_register_adds_to_the_reading_and_holds_still(lam_h, lam_lag, 
 def test_without_noise_the_sensor_has_no_register():
     assert force_sensor(1, 0.01).state_labels == ["lambda_meas_state[0]"]
     assert force_sensor(1, 0.01, noise=True).nstates == 2
+
+
+COORDS = ("x", "y", "theta", "phi_l", "phi_r", "q1", "q2")
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-50, 50), min_size=7, max_size=7),
+       st.floats(1e-5, 0.1), st.floats(1e-5, 0.1))
+def test_the_encoders_round_wheels_and_joints_to_their_resolutions(q, wheel, joint):
+    from posforce.blocks.sensor import encoder
+
+    q = np.asarray(q, float)
+    sys = encoder(COORDS, [wheel, joint])
+    y = unpack(sys.output_labels, sys.output(0.0, [], q), "q_meas")
+    assert np.array_equal(y[:3], q[:3])  # the platform's pose: no encoder
+    for i, res in ((3, wheel), (4, wheel), (5, joint), (6, joint)):
+        assert abs(y[i] - q[i]) <= res / 2 * (1 + 1e-9) + 1e-12
+        assert abs(y[i] / res - round(y[i] / res)) < 1e-6  # a multiple of it
+    # the resolution is a parameter, each applies to its own coordinates
+    y2 = sys.output(0.0, [], q, params={"encoder_resolution": [wheel, 1.0]})
+    assert np.array_equal(y2[3:5], y[3:5]) and np.array_equal(y2[5:], np.floor(q[5:] + 0.5))

@@ -186,22 +186,24 @@ def test_the_steady_force_errors_spread_scales_with_sigma():
 
 # ------------------------------------------------------------------ keys, metadata, sweeps
 def test_sensor_keys_are_read_recorded_and_a_sweep_axis():
-    assert TABLES["sensor"] == ("bias", "noise_std", "seed")
+    assert TABLES["sensor"] == ("bias", "noise_std", "seed", "encoder_resolution")
     s = scenario_from_dict({"sensor": {"noise_std": 0.25, "seed": 5},
                             "loop": {"force_loop": "sensor"},
                             "control": {"sample_period": T_S}})
     assert (s.sensor_noise_std, s.sensor_seed) == (0.25, 5)
     data = scenario_to_dict(s)
-    assert data["sensor"] == {"bias": [0.0], "noise_std": 0.25, "seed": 5}
+    assert data["sensor"] == {"bias": [0.0], "noise_std": 0.25, "seed": 5,
+                              "encoder_resolution": None}
     assert scenario_from_dict(data) == s
-    assert scenario_to_dict(paper_scenario())["sensor"] == {"bias": [0.0], "noise_std": 0.0,
-                                                           "seed": 0}
+    assert scenario_to_dict(paper_scenario())["sensor"] == {
+        "bias": [0.0], "noise_std": 0.0, "seed": 0, "encoder_resolution": None}
     from posforce.recording.schema import static_metadata
     from posforce.studies.sweepfile import _Fail, _scenario_key
 
     meta = static_metadata(s, "nonadaptive")
-    assert meta["scenario"]["sensor"] == {"bias": [0.0], "noise_std": 0.25, "seed": 5}
-    for key in ("sensor.seed", "sensor.noise_std"):
+    assert meta["scenario"]["sensor"] == {"bias": [0.0], "noise_std": 0.25, "seed": 5,
+                                          "encoder_resolution": None}
+    for key in ("sensor.seed", "sensor.noise_std", "sensor.encoder_resolution"):
         assert _scenario_key(key, _Fail("x"), "axis") == key
 
 

@@ -6,7 +6,9 @@ stepped by forward Euler); the held torque is constant between sample instants a
 the controllers' torque of the state at the last instant (one instant earlier with a
 delay of one sample); the summary's torque peak is the largest held value even on a
 coarse output grid; bad [control] input is one line, exit 2, nothing written; the
-paper's scenario has no hold, no jump and runs on the continuous stepper.
+paper's scenario has no hold, no jump and runs on the continuous stepper; with encoders
+the controllers read the coordinates rounded to their resolution while the recorded
+errors are the true state's, a fine encoder is the exact loop, a coarse one another run.
 """
 
 from __future__ import annotations
@@ -335,3 +337,75 @@ def test_the_sensor_loop_is_stable_only_sampled_well_below_its_lag():
     assert good.method == "cvodes-bdf"
     ref = simulate(s, "nonadaptive", progress=False)
     assert np.abs(good.signals["q"] - ref.signals["q"]).max() < 1e-3
+
+
+# ------------------------------------------------------------------ encoders
+def _quantized(q, wheel, joint):
+    """q with phi_l, phi_r rounded to ``wheel``, q1, q2 to ``joint`` (by hand)."""
+    out = np.array(q, dtype=float)
+    for i, res in ((3, wheel), (4, wheel), (5, joint), (6, joint)):
+        out[i] = res * np.floor(out[i] / res + 0.5)
+    return out
+
+
+def test_the_controllers_read_the_quantized_coordinates_and_e_is_the_true_error():
+    # the diagram with encoders at a perturbed state: its controllers' torque is the
+    # encoder-less diagram's at the state with q rounded by hand; its recorded e, s (and
+    # u_p, the controllers') are the encoder-less diagram's at the true state (e, s) and
+    # at the rounded one (u_p)
+    wheel, joint = 0.013, 0.0071
+    base = replace(paper_scenario(), horizon=0.1, sample_period=1e-3, force_loop="sensor")
+    enc = replace(base, encoder_resolution=np.array([wheel, joint]))
+    check_limits(enc)
+    d_enc, d_plain = build_diagram(enc, "adaptive"), build_diagram(base, "adaptive")
+    assert list(d_enc.system.state_labels) == list(d_plain.system.state_labels)
+    e_enc, e_plain = Engine(d_enc), Engine(d_plain)
+    rng = np.random.default_rng(3)
+    plant_x = next(b for b in e_enc.compiled.blocks if b["name"] == "plant")["x"]
+    q_rows = np.arange(plant_x.start, plant_x.start + 7)
+    for _ in range(5):
+        x = d_enc.x0 + 0.05 * rng.standard_normal(e_enc.nx)
+        xq = x.copy()
+        xq[q_rows] = _quantized(x[q_rows], wheel, joint)
+        assert np.any(xq[q_rows] != x[q_rows])
+        y, y_true, y_q = e_enc.outputs(0.03, x), e_plain.outputs(0.03, x), e_plain.outputs(
+            0.03, xq)
+        for name, want in ((CONTROL_SIGNAL, y_q), ("u_p", y_q), ("u_f", y_q),
+                           ("e", y_true), ("s", y_true)):
+            got = y[e_enc.idx[name]]
+            np.testing.assert_allclose(got, want[e_plain.idx[name]], rtol=1e-12, atol=1e-9,
+                                       err_msg=name)
+        # and the quantization matters here: the true state's torque is another
+        assert np.abs(y[e_enc.idx[CONTROL_SIGNAL]]
+                      - y_true[e_plain.idx[CONTROL_SIGNAL]]).max() > 1e-3
+
+
+def test_a_fine_encoder_is_the_exact_loop_and_a_coarse_one_changes_the_run():
+    s = replace(paper_scenario(), horizon=0.3, output_dt=1e-3, sample_period=1e-3)
+    ref = simulate(s, "nonadaptive", progress=False)
+    fine = simulate(replace(s, encoder_resolution=np.array([1e-10, 1e-10])), "nonadaptive",
+                    progress=False)
+    coarse = simulate(replace(s, encoder_resolution=np.array([0.02, 0.02])), "nonadaptive",
+                      progress=False)
+    assert ref.status == fine.status == coarse.status == "completed"
+    for key in ("q", "dw", "e", "u"):
+        scale = np.abs(ref.signals[key]).max()
+        assert np.abs(fine.signals[key] - ref.signals[key]).max() < 1e-6 * scale, key
+    assert np.abs(coarse.signals["u"] - ref.signals["u"]).max() > 1.0
+
+
+def test_encoder_keys_are_read_recorded_and_bad_ones_name_the_key():
+    s = scenario_from_dict({"sensor": {"encoder_resolution": 0.001},
+                            "control": {"sample_period": 0.001}})
+    np.testing.assert_array_equal(s.encoder_resolution, [0.001, 0.001])
+    data = scenario_to_dict(s)
+    assert data["sensor"]["encoder_resolution"] == [0.001, 0.001]
+    assert scenario_from_dict(data) == s
+    for value, words in (([0.001, 0.0], "positive"), (-1.0, "positive"),
+                         ([1e-3, 1e-3, 1e-3], "2 numbers")):
+        with pytest.raises(ScenarioError, match=r"\[sensor\] encoder_resolution = .*"
+                           + words.replace("[", r"\[").replace("]", r"\]")):
+            scenario_from_dict({"sensor": {"encoder_resolution": value},
+                                "control": {"sample_period": 0.001}})
+    with pytest.raises(ScenarioError, match=r"\[sensor\] encoder_resolution = .*sample_period"):
+        check_limits(replace(paper_scenario(), encoder_resolution=np.array([1e-3, 1e-3])))
