@@ -50,13 +50,13 @@ import numpy as np
 from scipy.optimize import brentq
 
 from ..blocks.plant import UNILATERAL_STATES, impact_function
-from ..errors import IntegrationError
+from ..errors import BudgetExceeded, IntegrationError
 from .events import EVENT_TOL, locate
 
 #: sub-samples per output interval on which the event function is sampled
 SUBSAMPLES = 4
 #: output intervals one CVODES chunk integrates (a Ctrl-C is seen between chunks)
-CHUNK_INTERVALS = 64
+CHUNK_INTERVALS = 256
 #: a state within this of the floor (|phi| [m]) starts in contact
 CONTACT_TOL = 1e-9
 #: more than ZENO_EVENTS events within ZENO_WINDOW seconds: the run fails as Zeno
@@ -122,6 +122,7 @@ class UnilateralStepper:
         self.x = np.asarray(x0, dtype=float).copy()
         self.t = 0.0
         self.gi = 1
+        self.intervals = CHUNK_INTERVALS  # output intervals of the next chunk
         self.done = grid.size <= 1
         self.nfev = 0
         self.events: list[dict] = []
@@ -217,14 +218,26 @@ class UnilateralStepper:
         grid, gi = self.grid, self.gi
         t0, x0 = self.t, self.x.copy()
         if t0 < grid[gi - 1] + 1e-15 * max(1.0, abs(t0)) and t0 >= grid[gi - 1]:
-            # on the grid: whole output intervals up to t_stop (at least one)
-            ge = int(np.searchsorted(grid, t_stop - 1e-12, side="left"))
-            ge = max(gi, min(ge, gi + CHUNK_INTERVALS - 1, grid.size - 1))
+            # on the grid: up to CHUNK_INTERVALS output intervals (across the runner's
+            # segment ends, as its CVODES stepper's chunks: each is flushed after it)
+            ge = min(gi + self.intervals - 1, grid.size - 1)
         else:  # after an event: to the next grid point
             ge = gi
-        t1 = float(grid[ge])
-        n = SUBSAMPLES * (ge - gi + 1)
-        X = self._flow(t0, t1 - t0, n, x0)
+        while True:
+            t1 = float(grid[ge])
+            n = SUBSAMPLES * (ge - gi + 1)
+            try:
+                X = self._flow(t0, t1 - t0, n, x0)
+                break
+            except IntegrationError as exc:
+                # the free motion past an event the chunk has not seen yet (the tip
+                # through the floor) may fail CVODES: the chunk is halved, down to one
+                # output interval (a chunk out of steps is not retried: a stall)
+                if ge == gi or isinstance(exc, BudgetExceeded):
+                    raise
+                ge = gi + (ge - gi) // 2
+                self.intervals = max(1, (ge - gi + 1))
+        self.intervals = min(2 * self.intervals, CHUNK_INTERVALS)
         T = t0 + (t1 - t0) * np.arange(1, n + 1) / n
         T[-1] = t1
         bad = ~np.isfinite(X).all(axis=1) | (np.abs(X) > MAX_STATE).any(axis=1)
@@ -233,9 +246,10 @@ class UnilateralStepper:
                                    f"(|x| > {MAX_STATE:g})")
         all_t = np.concatenate([[t0], T])
         all_x = np.vstack([x0[None, :], X])
-        m, md = self.engine.monitor(all_t, all_x)
+        m = self.engine.monitored(all_t, all_x)
+        rates = _Rates(self.engine, all_t, all_x)
         c = self._column(x0)
-        hit = self._first_crossing(all_t, all_x, m[:, c], md[:, c])
+        hit = self._first_crossing(all_t, all_x, m[:, c], rates, c)
         end = all_t.size - 1
         if hit is not None:
             i, t_b = hit
@@ -244,8 +258,8 @@ class UnilateralStepper:
                                  float(all_t[i]), all_x[i], t_b, [0])
             end = i  # the samples up to the event's bracket are kept
         if self.in_air:
-            self._tops(all_t[:end + 1], all_x[:end + 1], md[:end + 1])
-        dense = self._dense(all_t[:end + 1], all_x[:end + 1], m[:end + 1], md[:end + 1])
+            self._tops(all_t[:end + 1], all_x[:end + 1], m[:end + 1], rates)
+        dense = self._dense(all_t[:end + 1], all_x[:end + 1], m[:end + 1], rates)
         if hit is None:
             self.x, self.t = X[-1].copy(), t1
         else:
@@ -287,55 +301,72 @@ class UnilateralStepper:
             dt, dx = np.zeros(0), np.zeros((0, self.x.size))
         return (pts, xs), (dt, dx)
 
-    def _first_crossing(self, ts, xs, g, gd) -> tuple[int, float] | None:
+    def _first_crossing(self, ts, xs, g, rates, col) -> tuple[int, float] | None:
         """The first sub-interval (its start's index, the bracket's end) where the event
         function crosses 0 downward: a sign change from > 0 to <= 0, or a dip of its cubic
-        Hermite interpolant below 0 that the state at the dip confirms."""
-        h = np.diff(ts)
-        for i in range(h.size):
-            if not g[i] > 0:
-                continue
-            if g[i + 1] <= 0:
-                return i, float(ts[i + 1])
-            # the Hermite interpolant's minimum inside (0, 1), where its slope starts down
-            y0, y1, d0, d1 = g[i], g[i + 1], gd[i] * h[i], gd[i + 1] * h[i]
-            if d0 >= 0 and d1 <= 0:
-                continue  # rises then falls (or is monotone up): no dip below both ends
-            c2, c3 = 3 * (y1 - y0) - 2 * d0 - d1, 2 * (y0 - y1) + d0 + d1
-            roots = np.roots([3 * c3, 2 * c2, d0]) if abs(c3) > 0 else np.array(
-                [-d0 / (2 * c2)] if c2 != 0 else [])
-            roots = roots[np.isreal(roots)].real
-            for s in np.sort(roots[(roots > 0) & (roots < 1)]):
-                v = y0 + d0 * s + c2 * s * s + c3 * s ** 3
-                if v < 0:
-                    t_s = float(ts[i] + s * h[i])
-                    x_s = self._to(float(ts[i]), xs[i], t_s)
-                    if self._g(t_s, x_s)[0][0] <= 0:
-                        return i, t_s
+        Hermite interpolant below 0 that the state at the dip confirms (looked for where
+        both ends are within twice the local sample-to-sample change of 0)."""
+        pos = g > 0
+        down = np.flatnonzero(pos[:-1] & ~pos[1:])
+        first = int(down[0]) if down.size else g.size
+        step = np.abs(np.diff(g))
+        local = np.maximum.reduce([step, np.r_[step[1:], 0.0], np.r_[0.0, step[:-1]]])
+        near = np.flatnonzero(pos[:-1] & pos[1:] & (np.minimum(g[:-1], g[1:]) < 2 * local))
+        near = near[near < first]
+        if near.size:
+            d = rates.at(np.unique(np.r_[near, near + 1]))[:, col]
+            d_at = dict(zip(np.unique(np.r_[near, near + 1]).tolist(), d, strict=True))
+            h = ts[near + 1] - ts[near]
+            s_min, v_min = _cubic_minimum(g[near], g[near + 1],
+                                          np.array([d_at[i] for i in near]) * h,
+                                          np.array([d_at[i + 1] for i in near]) * h)
+            for k in np.flatnonzero(v_min < 0):
+                i = int(near[k])
+                t_s = float(ts[i] + s_min[k] * h[k])
+                x_s = self._to(float(ts[i]), xs[i], t_s)
+                if self._g(t_s, x_s)[0][0] <= 0:
+                    return i, t_s
+        if down.size:
+            return first, float(ts[first + 1])
         return None
 
-    def _tops(self, ts, xs, md) -> None:
-        """The flight's highest point: phi_dot crossing 0 downward between samples, located
-        by Brent's method on the state integrated from the sample before."""
+    def _tops(self, ts, xs, m, rates) -> None:
+        """The flight's highest point: at a discrete maximum of phi, phi_dot crossing 0
+        downward beside it, located by Brent's method on the state integrated from the
+        sample before."""
         col = self.col["air"]
-        v = md[:, col]
+        phi = m[:, col]
+        n = phi.size
+        if n < 2:
+            return
+        left = np.r_[-np.inf, phi[:-1]]
+        right = np.r_[phi[1:], -np.inf]
+        peaks = np.flatnonzero((phi >= left) & (phi >= right))
         flight = self.flights[-1]
-        for i in np.flatnonzero((v[:-1] > 0) & (v[1:] <= 0)):
-            t_a, x_a = float(ts[i]), xs[i]
+        for k in peaks:
+            idx = [j for j in (k - 1, k, k + 1) if 0 <= j < n]
+            v = dict(zip(idx, rates.at(np.array(idx))[:, col], strict=True))
+            if v[k] > 0 and k + 1 < n and v[k + 1] <= 0:
+                a, b = k, k + 1
+            elif v[k] <= 0 and k - 1 >= 0 and v[k - 1] > 0:
+                a, b = k - 1, k
+            else:
+                continue
+            t_a, x_a = float(ts[a]), xs[a]
 
             def phidot(t, t_a=t_a, x_a=x_a):
                 return float(self.engine.monitor(np.array([t]),
                                                  self._to(t_a, x_a, t)[None, :])[1][0, col])
 
-            t_top = brentq(phidot, t_a, float(ts[i + 1]), xtol=EVENT_TOL, rtol=1e-15) \
-                if v[i + 1] < 0 else float(ts[i + 1])
+            t_top = brentq(phidot, t_a, float(ts[b]), xtol=EVENT_TOL, rtol=1e-15) \
+                if v[b] < 0 else float(ts[b])
             x_top = self._to(t_a, x_a, t_top)
-            phi = float(self.engine.monitored(np.array([t_top]), x_top[None, :])[0, col])
-            if flight["top"] is None or phi > flight["top"][1]:
-                flight["top"] = (t_top, phi)
+            value = float(self.engine.monitored(np.array([t_top]), x_top[None, :])[0, col])
+            if flight["top"] is None or value > flight["top"][1]:
+                flight["top"] = (t_top, value)
             self._pending.append((t_top, x_top))
 
-    def _dense(self, ts, xs, m, md) -> list[tuple[float, np.ndarray]]:
+    def _dense(self, ts, xs, m, rates) -> list[tuple[float, np.ndarray]]:
         """The sub-samples that raise a running peak and the extrema of the Hermite
         interpolants near one (the state integrated to the located instant)."""
         from .runner import _Hermite
@@ -345,11 +376,12 @@ class UnilateralStepper:
             return []
         samples, around = tracker.candidates(m)
         out = [(float(ts[i]), xs[i]) for i in samples]
-        intervals = sorted({j for i in around for j in (i - 1, i) if 0 <= j < ts.size - 1})
-        if not intervals:
+        near = np.array(sorted({j for i in around for j in (i - 1, i, i + 1)
+                                if 0 <= j < ts.size}), dtype=int)
+        if near.size < 2:
             return out
-        ivals, cols, tstar, value = _Hermite.extrema(ts, m, md)
-        keep = np.isin(ivals, intervals)
+        ivals, cols, tstar, value = _Hermite.extrema(ts[near], m[near], rates.at(near))
+        keep = near[np.minimum(ivals + 1, near.size - 1)] == near[ivals] + 1
         ivals, cols, tstar, value = ivals[keep], cols[keep], tstar[keep], value[keep]
         found: set[tuple[int, float]] = set()
         for sign in (1.0, -1.0):
@@ -362,7 +394,7 @@ class UnilateralStepper:
             for col in np.unique(cols[up]):
                 sel = np.flatnonzero(up & (cols == col))
                 best = sel[np.argmax(score[sel])]
-                found.add((int(ivals[best]), float(tstar[best])))
+                found.add((int(near[ivals[best]]), float(tstar[best])))
         for i, t in sorted(found):
             out.append((t, self._to(float(ts[i]), xs[i], t)))
         return out
@@ -386,6 +418,44 @@ class UnilateralStepper:
                                if e["kind"] == LANDING],
             "unilateral_events": [dict(e) for e in self.events],
         }
+
+
+class _Rates:
+    """The monitored signals' time derivatives at a chunk's samples, evaluated only where
+    asked (the engine's ``monitor``), each sample once."""
+
+    def __init__(self, engine, ts: np.ndarray, xs: np.ndarray):
+        self.engine, self.ts, self.xs = engine, ts, xs
+        self.rows: dict[int, np.ndarray] = {}
+
+    def at(self, idx) -> np.ndarray:
+        idx = np.asarray(idx, dtype=int).ravel()
+        new = sorted({int(i) for i in idx} - set(self.rows))
+        if new:
+            _, md = self.engine.monitor(self.ts[new], self.xs[new])
+            self.rows.update(zip(new, md, strict=True))
+        return np.array([self.rows[int(i)] for i in idx]).reshape(idx.size, -1)
+
+
+def _cubic_minimum(y0, y1, d0, d1) -> tuple[np.ndarray, np.ndarray]:
+    """(s, value) of the smallest interior value of each cubic Hermite interpolant on
+    s in (0, 1) (values y0, y1, slopes d0, d1 per unit s); value inf where it has no
+    interior minimum."""
+    c2, c3 = 3 * (y1 - y0) - 2 * d0 - d1, 2 * (y0 - y1) + d0 + d1
+    a, b, c = 3 * c3, 2 * c2, d0
+    best_s = np.full(np.shape(y0), 0.5)
+    best_v = np.full(np.shape(y0), np.inf)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        disc = np.sqrt(np.where(b * b - 4 * a * c >= 0, b * b - 4 * a * c, np.nan))
+        quad = np.abs(a) > 1e-14 * (np.abs(b) + np.abs(c) + 1e-300)
+        r1 = np.where(quad, (-b + disc) / (2 * a), -c / b)
+        r2 = np.where(quad, (-b - disc) / (2 * a), np.nan)
+    for r in (r1, r2):
+        ok = np.isfinite(r) & (r > 0) & (r < 1)
+        v = np.where(ok, y0 + d0 * r + c2 * r * r + c3 * r ** 3, np.inf)
+        better = v < best_v
+        best_s, best_v = np.where(better, r, best_s), np.where(better, v, best_v)
+    return best_s, best_v
 
 
 __all__ = ["CHUNK_INTERVALS", "LANDING", "LIFT_OFF", "SUBSAMPLES", "UnilateralStepper",

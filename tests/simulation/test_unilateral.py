@@ -154,10 +154,11 @@ def test_a_wrong_free_dynamics_misses_the_reference_landing(dropped, monkeypatch
 def test_a_landing_whose_floor_would_pull_is_a_touch_and_go():
     """The stated rule: a negative contact force right after the impact lifts off at the
     same instant (no time in contact); the tip, its normal velocity now 0, leaves the
-    floor.  Released moving down (q2_dot = -10 rad/s) with a desired force that pulls."""
-    s = _drop(horizon=0.1)
+    floor.  Released moving down (q2_dot = -5 rad/s) with a desired force that pulls: the
+    arm swings up and over (the highest lift is the reach l1 + l2) and lands again."""
+    s = _drop(horizon=0.3)
     dq0 = np.zeros(7)
-    dq0[6] = -10.0
+    dq0[6] = -5.0
     s = dataclasses.replace(s, dq0=dq0, gains=dataclasses.replace(s.gains, lambda_d=-20.0))
     r = simulate(s, "nonadaptive", progress=False)
     assert r.status == "completed", r.message
@@ -168,6 +169,12 @@ def test_a_landing_whose_floor_would_pull_is_a_touch_and_go():
     assert np.all(r.signals["phi"][later, 0] > 0)
     assert np.all(r.signals["lambda_h"][later, 0] == 0.0)
     assert r.summary["lift_offs"] == r.summary["landings"]
+    assert r.summary["landings"] >= 2
+    # the highest lift is located: never below the samples, never above the arm's reach
+    m = model_for(s)
+    phi = r.signals["phi"][:, 0]
+    assert phi.max() <= r.summary["highest_lift"] <= m.params["l1"] + m.params["l2"] + 1e-12
+    assert r.summary["highest_lift"] > phi.max()
 
 
 def test_the_bilateral_paper_run_is_unchanged_and_reports_where_the_floor_pulled():
@@ -239,3 +246,15 @@ def test_the_recording_marks_every_event(tmp_path):
     assert static["scenario"]["constraint"]["unilateral"] is True
     summary = json.loads(proc.stdout)
     assert "landing" in json.dumps(summary)
+
+
+def test_a_chunk_that_fails_past_an_unseen_landing_is_halved(dropped):
+    """A 3 s horizon: the first chunk (256 output intervals) runs the free motion through
+    the floor past the landing and CVODES fails there; the halved chunks find the same
+    landing."""
+    _, short = dropped
+    r = simulate(_drop(horizon=3.0), "nonadaptive", progress=False)
+    assert r.status == "completed", r.message
+    ev, ref = r.summary["unilateral_events"], short.summary["unilateral_events"]
+    assert [e["kind"] for e in ev] == ["landing"]
+    assert abs(ev[0]["t"] - ref[0]["t"]) < 1e-12
