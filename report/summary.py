@@ -21,7 +21,15 @@ LABELS: dict[str, str] = {
     "negative_lambda_h_span": "negative_lambda_h_span (first start, last end) [s]",
     "min_lambda_h": "min_lambda_h [N]",
     "min_lambda_h_t": "min_lambda_h_t [s]",
+    "time_in_air": "time_in_air [s]",
+    "highest_lift": "highest_lift (max phi) [m]",
+    "highest_lift_t": "highest_lift_t [s]",
+    "landing_speeds": "landing_speeds (J_w w_dot before each landing) [m/s]",
 }
+
+#: keys the table leaves to ``--json`` (a unilateral floor's event list: the table has
+#: its counts)
+NOT_SHOWN = frozenset({"unilateral_events"})
 
 #: the summary's key of the negative-contact intervals, shown one interval a row
 INTERVALS_KEY = "negative_lambda_h_intervals"
@@ -71,7 +79,7 @@ def format_summary(summaries: dict[str, dict]) -> str:
     cases = list(summaries)
     keys: list[str] = []
     for s in summaries.values():
-        keys += [k for k in s if k not in keys]
+        keys += [k for k in s if k not in keys and k not in NOT_SHOWN]
     rows: list[tuple[str, dict[str, str]]] = []
     for k in keys:
         if k == INTERVALS_KEY:

@@ -258,3 +258,14 @@ def test_a_chunk_that_fails_past_an_unseen_landing_is_halved(dropped):
     ev, ref = r.summary["unilateral_events"], short.summary["unilateral_events"]
     assert [e["kind"] for e in ev] == ["landing"]
     assert abs(ev[0]["t"] - ref[0]["t"]) < 1e-12
+
+
+def test_the_summary_table_shows_the_floor_counts_not_the_event_list(dropped):
+    from posforce.report.summary import format_summary
+
+    _, r = dropped
+    table = format_summary({"nonadaptive": r.summary})
+    rows = {line.split("  ")[0] for line in table.splitlines()}
+    assert {"lift_offs", "landings", "time_in_air [s]", "highest_lift (max phi) [m]",
+            "landing_speeds (J_w w_dot before each landing) [m/s]"} <= rows
+    assert "unilateral_events" not in table
