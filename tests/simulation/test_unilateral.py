@@ -269,3 +269,14 @@ def test_the_summary_table_shows_the_floor_counts_not_the_event_list(dropped):
     assert {"lift_offs", "landings", "time_in_air [s]", "highest_lift (max phi) [m]",
             "landing_speeds (J_w w_dot before each landing) [m/s]"} <= rows
     assert "unilateral_events" not in table
+
+
+def test_unilateral_is_a_sweep_axis():
+    from posforce.studies.sweepfile import parse_sweep, point_scenario_text, sweep_points
+
+    sweep = parse_sweep('name = "floor"\ncases = ["nonadaptive"]\nmetrics = ["peak_abs_torque"]\n'
+                        '[axes]\n"constraint.unilateral" = [false, true]\n')
+    points = sweep_points(sweep)
+    got = [parse_scenario(point_scenario_text(points.base, points[i])).unilateral
+           for i in range(len(points))]
+    assert got == [False, True]
