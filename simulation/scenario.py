@@ -11,7 +11,7 @@ Scenario files are TOML::
     [plant]       any key of [params]: the true plant's value where it differs
     [gains]       Kp, Kd, Lambda, Kf, K0, K1, Gamma, lambda_d
     [reference]   offset, amplitude, frequency, phase
-    [constraint]  phi, constrained, alpha, beta
+    [constraint]  phi, constrained, alpha, beta, unilateral
     [initial]     q, dq
     [adaptation]  unknowns, a_hat0_ratio, projection
     [loop]        force_loop, sensor_tau
@@ -54,6 +54,12 @@ rounded to it (:func:`posforce.blocks.sensor.encoder`).
 sampled-data loop, 0 < T_s <= horizon: the controllers and the adaptation law act at
 t_k = k T_s and the torques are held in between (:mod:`posforce.simulation.sampled`);
 ``[control] delay`` (0 by default) is 0 or 1 sample of computation delay.
+
+``[constraint] unilateral`` (false by default: the paper's bilateral constraint, which may
+pull) is true or false: true makes a floor that only pushes, the tip lifting off where the
+contact force would become negative and landing by a perfectly inelastic impact
+(:mod:`posforce.simulation.unilateral`); it needs the compiled engine and CVODES, and is
+not taken with ``[control] sample_period``.
 
 ``[params]`` is the model the controllers use; ``[plant]`` (empty by default)
 gives the true plant's physical parameters where they differ from it (a
