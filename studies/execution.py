@@ -222,19 +222,25 @@ def run_batch(points: list[Point], options: PointOptions, topic: str | None = No
     """One task: every point of the batch, each a complete row (a point's own error is its
     row: status failed and the reason).
 
-    ``topic`` (on a Dask worker): each row is logged to the scheduler under it as soon as
-    it is finished (a Dask event), and the rows logged there already, by an earlier run
-    of the same task on a worker that died, are taken as they are instead of run again.
+    ``topic`` (on a Dask worker, a task of several points): each row but the last is
+    logged to the scheduler under it as soon as it is finished (a Dask event, each
+    acknowledged before the next point starts: a worker that dies just after a point
+    would lose a row sent with its batched messages), and the rows logged there
+    already, by an earlier run of the same task on a worker that died, are taken as they
+    are instead of run again.  A task's last row, and a one-point task's, goes with its
+    result (an event would save nothing); each event costs the scheduler a message
+    (``benchmarks/sweep_scale.py``).
     """
     client = None
     earlier: dict[int, dict] = {}
-    if topic and _worker() is not None:
+    if topic and len(points) > 1 and _worker() is not None:
         from distributed import get_client
 
         with contextlib.suppress(Exception):  # the events unreadable: run every point
             client = get_client()
             earlier = logged_rows(client, topic)
     rows = []
+    last = points[-1].index if points else None
     for point in points:
         if point.index in earlier:
             rows.append(earlier[point.index])
@@ -247,8 +253,7 @@ def run_batch(points: list[Point], options: PointOptions, topic: str | None = No
         except Exception as exc:  # noqa: BLE001 - a point's own error is its row
             row.update(_failed(_one_line(exc)))
         rows.append(row)
-        if client is not None:  # acknowledged by the scheduler before the next point (a
-            # worker dying just after would lose a row sent with its batched messages)
+        if client is not None and point.index != last:
             with contextlib.suppress(Exception):  # a row not logged only runs again
                 client.log_event(topic, pickle.dumps(row, protocol=pickle.HIGHEST_PROTOCOL))
     return rows
