@@ -306,24 +306,30 @@ class _PeakTracker:
         the extremum is located."""
         samples: set[int] = set()
         around: set[int] = set()
+        n = m.shape[0]
         val = np.where(self.signed, m, np.abs(m))
-        for values, record, cols in ((val, self.hi, np.arange(m.shape[1])),
-                                     (-m, -self.lo, np.flatnonzero(self.signed))):
-            for j in cols:
-                v = values[:, j]
-                k = int(np.argmax(v))
-                if v[k] > record[j]:
-                    samples.add(k)
-                best = max(record[j], v[k])
-                if v.size < 3 or not np.isfinite(best):
-                    continue
-                inner = (v[1:-1] >= v[:-2]) & (v[1:-1] >= v[2:])
-                near = v[1:-1] >= best - PEAK_MARGIN * abs(best)
-                around.update((np.flatnonzero(inner & near) + 1).tolist())
-                # an extremum next to the chunk's ends
-                for e in (0, v.size - 1):
-                    if v[e] >= best - PEAK_MARGIN * abs(best):
-                        around.add(e)
+        # per column (signal and direction) at once: the largest sample, the running
+        # peak it would make (the record unless it is larger), the discrete local
+        # extrema and the chunk's ends within PEAK_MARGIN of that peak
+        for values, record in ((val, self.hi), (-m[:, self.signed], -self.lo[self.signed])):
+            if values.shape[1] == 0 or n == 0:
+                continue
+            k = np.argmax(values, axis=0)
+            top = values[k, np.arange(values.shape[1])]
+            up = top > record
+            samples.update(k[up].tolist())
+            if n < 3:
+                continue
+            best = np.where(up, top, record)
+            ok = np.isfinite(best)
+            floor = best - PEAK_MARGIN * np.abs(best)
+            inner = (values[1:-1] >= values[:-2]) & (values[1:-1] >= values[2:])
+            rows, _ = np.nonzero(inner & (values[1:-1] >= floor) & ok)
+            around.update((rows + 1).tolist())
+            # an extremum next to the chunk's ends
+            for e in (0, n - 1):
+                if np.any((values[e] >= floor) & ok):
+                    around.add(e)
         return sorted(samples), sorted(around)
 
 
