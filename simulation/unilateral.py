@@ -52,11 +52,16 @@ from scipy.optimize import brentq
 from ..blocks.plant import UNILATERAL_STATES, impact_function
 from ..errors import BudgetExceeded, IntegrationError
 from .events import EVENT_TOL, locate
+from .sampled import _quiet_failure
 
 #: sub-samples per output interval on which the event function is sampled
 SUBSAMPLES = 4
-#: output intervals one CVODES chunk integrates (a Ctrl-C is seen between chunks)
+#: output intervals one CVODES chunk integrates in contact (a Ctrl-C is seen between
+#: chunks), and in the air: there the free motion past a landing not yet seen (through
+#: the floor) is integrated to the chunk's end, fast and wild, or fails CVODES (the chunk
+#: is then halved)
 CHUNK_INTERVALS = 256
+AIR_CHUNK_INTERVALS = 4
 #: a state within this of the floor (|phi| [m]) starts in contact
 CONTACT_TOL = 1e-9
 #: more than ZENO_EVENTS events within ZENO_WINDOW seconds: the run fails as Zeno
@@ -156,10 +161,16 @@ class UnilateralStepper:
         tau = tuple(k / n for k in range(1, n + 1))
         F = self.engine.integrator(tau, self.method, self.rtol, self.atol,
                                    MAX_STEPS_PER_CHUNK)
-        try:
-            out = F(x0=x0, p=self._theta_p(t0, H))
-        except RuntimeError as exc:
-            raise _cvodes_failure(exc, t0, self.name) from None
+        # CasADi's text of a failed call is dropped (the run's failure is one line), a
+        # Ctrl-C inside CVODES is raised as such (as the sampled-data stepper's)
+        with _quiet_failure() as call:
+            try:
+                out = F(x0=x0, p=self._theta_p(t0, H))
+            except RuntimeError as exc:
+                call.failure()
+                if call.interrupted:
+                    raise KeyboardInterrupt from None
+                raise _cvodes_failure(exc, t0, self.name) from None
         self.nfev += int(F.stats().get("nfevals", 0))
         return np.asarray(out["xf"]).T
 
@@ -220,7 +231,8 @@ class UnilateralStepper:
         if t0 < grid[gi - 1] + 1e-15 * max(1.0, abs(t0)) and t0 >= grid[gi - 1]:
             # on the grid: up to CHUNK_INTERVALS output intervals (across the runner's
             # segment ends, as its CVODES stepper's chunks: each is flushed after it)
-            ge = min(gi + self.intervals - 1, grid.size - 1)
+            most = AIR_CHUNK_INTERVALS if self.in_air else CHUNK_INTERVALS
+            ge = min(gi + min(self.intervals, most) - 1, grid.size - 1)
         else:  # after an event: to the next grid point
             ge = gi
         while True:

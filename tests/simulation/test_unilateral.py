@@ -280,3 +280,20 @@ def test_unilateral_is_a_sweep_axis():
     got = [parse_scenario(point_scenario_text(points.base, points[i])).unilateral
            for i in range(len(points))]
     assert got == [False, True]
+
+
+def test_more_events_than_the_zeno_guard_allows_fail_the_run_in_one_line(monkeypatch):
+    """The guard: more than ZENO_EVENTS events within ZENO_WINDOW end the run as failed
+    (here lowered to 1, so the touch-and-go's landing and lift-off at one instant trip it)."""
+    import posforce.simulation.unilateral as unilateral
+
+    monkeypatch.setattr(unilateral, "ZENO_EVENTS", 1)
+    s = _drop(horizon=0.1)
+    dq0 = np.zeros(7)
+    dq0[6] = -5.0
+    s = dataclasses.replace(s, dq0=dq0, gains=dataclasses.replace(s.gains, lambda_d=-20.0))
+    r = simulate(s, "nonadaptive", progress=False)
+    assert r.status == "failed"
+    assert r.message.startswith("Zeno behaviour of the unilateral floor: 2 lift-offs and "
+                                "landings within 1e-06 s at t = ")
+    assert "\n" not in r.message
