@@ -60,7 +60,7 @@ SUBSAMPLES = 4
 #: chunks), and in the air: there the free motion past a landing not yet seen (through
 #: the floor) is integrated to the chunk's end, fast and wild, or fails CVODES (the chunk
 #: is then halved)
-CHUNK_INTERVALS = 256
+CHUNK_INTERVALS = 1024
 AIR_CHUNK_INTERVALS = 4
 #: a state within this of the floor (|phi| [m]) starts in contact
 CONTACT_TOL = 1e-9

@@ -248,10 +248,13 @@ def test_the_recording_marks_every_event(tmp_path):
     assert "landing" in json.dumps(summary)
 
 
-def test_a_chunk_that_fails_past_an_unseen_landing_is_halved(dropped):
-    """A 3 s horizon: the first chunk (256 output intervals) runs the free motion through
-    the floor past the landing and CVODES fails there; the halved chunks find the same
-    landing."""
+def test_a_chunk_that_fails_past_an_unseen_landing_is_halved(dropped, monkeypatch):
+    """A 3 s horizon with chunks of 1024 output intervals in the air too: the first chunk
+    runs the free motion through the floor past the landing and CVODES fails there; the
+    halved chunks find the same landing."""
+    import posforce.simulation.unilateral as unilateral
+
+    monkeypatch.setattr(unilateral, "AIR_CHUNK_INTERVALS", 1024)
     _, short = dropped
     r = simulate(_drop(horizon=3.0), "nonadaptive", progress=False)
     assert r.status == "completed", r.message
