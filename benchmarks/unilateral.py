@@ -16,6 +16,9 @@ Columns: the integration's wall time (``integration_wall_s``) of both and their 
 (issue 18's target: the unilateral run at most 2x the bilateral one), the unilateral
 run's status, lift-offs, landings, time in the air, highest lift, first landing speeds,
 and the bilateral run's negative-contact count and time (where the paper's floor pulls).
+A failed unilateral run (the ratio is then not a measure: ``integration_wall_s`` leaves
+out the chunk that failed) gets a line with its message and its whole wall time; only
+completed runs count for the target.
 """
 
 from __future__ import annotations
@@ -79,7 +82,9 @@ def main() -> int:
               f"{b.summary.get('negative_lambda_h_time', 0.0):.4g}")
         if u.status != "completed":
             first = [(round(e["t"], 6), e["kind"]) for e in us.get("unilateral_events", [])[:3]]
-            print(f"{'':28s} unilateral: {u.message} (first events: {first})")
+            print(f"{'':28s} unilateral: {u.message} (first events: {first}; the whole "
+                  f"run took {us['total_wall_s']:.1f} s, the failing chunk included, which "
+                  "integration_wall_s leaves out)")
     print(f"largest ratio of the completed unilateral runs: {worst:.2f} "
           f"(target <= {TARGET:g}: {'met' if worst <= TARGET else 'NOT met'})")
     return 0

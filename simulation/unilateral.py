@@ -271,16 +271,18 @@ class UnilateralStepper:
             end = i  # the samples up to the event's bracket are kept
         if self.in_air:
             self._tops(all_t[:end + 1], all_x[:end + 1], m[:end + 1], rates)
+            # the samples' highest (where the flight is highest at a sample, e.g. at its
+            # start when released at rest: no phi_dot = 0 between samples to locate)
+            j = int(np.argmax(m[:end + 1, self.col["air"]]))
+            top = (float(all_t[j]), float(m[j, self.col["air"]]))
+            flight = self.flights[-1]
+            if flight["top"] is None or top[1] > flight["top"][1]:
+                flight["top"] = top
         dense = self._dense(all_t[:end + 1], all_x[:end + 1], m[:end + 1], rates)
         if hit is None:
             self.x, self.t = X[-1].copy(), t1
         else:
             if self.in_air:
-                top_t = all_t[:end + 1]
-                if self.flights[-1]["top"] is None:  # never rose above its samples
-                    j = int(np.argmax(m[:end + 1, self.col["air"]]))
-                    self.flights[-1]["top"] = (float(top_t[j]),
-                                               float(m[j, self.col["air"]]))
                 self.x = self._land(t_e, x_e)
             else:
                 self.x = self._lift_off(t_e, x_e)
@@ -297,9 +299,6 @@ class UnilateralStepper:
                 xs[j] = self._to(float(all_t[end]), all_x[end], float(tp))
         self.gi = hi
         self.done = self.gi >= grid.size and self.t >= grid[-1] - 1e-12
-        if self.done and self.in_air and self.flights and self.flights[-1]["top"] is None:
-            j = int(np.argmax(m[:, self.col["air"]]))
-            self.flights[-1]["top"] = (float(all_t[j]), float(m[j, self.col["air"]]))
         for tp, xp in self._pending:
             dense.append((tp, xp))
         self._pending.clear()
