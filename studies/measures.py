@@ -20,6 +20,21 @@ the last ``steady_window`` seconds of the run (at most its second half).  Names:
                            mean of lambda_0 / (1 + K_f) over the steady window, lambda_0 =
                            the contact force the position torques alone produce
                            (:mod:`posforce.verification.theorems`, (*)); on request only
+``steady_std_e_lambda``    standard deviation of e_lambda over the steady window (on the
+                           output grid) [N]; on request only
+``saturation_time``        the longest time any actuator saturated (|u_cmd| > its
+                           ``[actuators] torque_limit``, the summary's) [s]; NaN without
+                           limits; on request only
+``peak_abs_torque_cmd``    max |u_cmd|, the commanded torque before the limits, over the
+                           run (the summary's) [N m]; NaN without limits; on request only
+``lift_offs``              lift-offs of the tip from a unilateral floor (the summary's);
+                           NaN on the bilateral constraint; on request only
+``time_in_air``            the time the tip spent off a unilateral floor [s]; NaN on
+                           the bilateral constraint; on request only
+``highest_lift``           phi's largest value in the air (a unilateral floor) [m]; on
+                           request only
+``negative_contact_time``  the time in which a bilateral run's contact force was
+                           negative (the floor pulled; the summary's) [s]; on request only
 ``rhs_evaluations``        right-hand-side evaluations of the run
 ``wall_s``                 wall time of the point (scenario, run and metrics) [s]
 =========================  =====================================================
@@ -31,6 +46,13 @@ import math
 
 import numpy as np
 
+#: the metrics read from the run's summary as they are: metric -> summary key (NaN where
+#: the run has no such entry: no actuator limits, a bilateral or a unilateral floor)
+SUMMARY_METRICS: dict[str, str] = {
+    "saturation_time": "saturation_time", "peak_abs_torque_cmd": "peak_abs_torque_cmd",
+    "lift_offs": "lift_offs", "time_in_air": "time_in_air", "highest_lift": "highest_lift",
+    "negative_contact_time": "negative_lambda_h_time",
+}
 #: the metrics a sweep file may name
 METRICS: tuple[str, ...] = (
     "final_abs_e1", "final_abs_e2", "final_abs_e3",
@@ -38,9 +60,10 @@ METRICS: tuple[str, ...] = (
     "steady_mean_e_lambda", "peak_abs_e_lambda", "peak_abs_torque",
     "peak_abs_u_f", "final_a_hat", "a_hat_settle_time", "predicted_e_lambda",
     "rhs_evaluations", "wall_s",
-)
+) + ("steady_std_e_lambda",) + tuple(SUMMARY_METRICS)
 #: computed only when a sweep file asks for them
-OPTIONAL_METRICS: tuple[str, ...] = ("predicted_e_lambda",)
+OPTIONAL_METRICS: tuple[str, ...] = ("predicted_e_lambda", "steady_std_e_lambda",
+                                     *SUMMARY_METRICS)
 #: the default list of a sweep file
 STANDARD_METRICS: tuple[str, ...] = tuple(m for m in METRICS if m not in OPTIONAL_METRICS)
 #: a_hat within this fraction of the true value counts as converged
@@ -158,11 +181,18 @@ def measure(run, scenario, metrics, window: float) -> dict:
         out[f"final_{name}_hat"] = float(a_hat[-1, j]) if has else math.nan
         out[f"settle_{name}_hat"] = (settle_time(t, a_hat[:, j], run.a_true[j]) if has
                                      else math.nan)
+    if "steady_std_e_lambda" in metrics:
+        out["steady_std_e_lambda"] = float(np.std(el[mask]))
+    for metric, key in SUMMARY_METRICS.items():
+        if metric in metrics:
+            value = summary.get(key)
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+            out[metric] = float(value) if ok else math.nan
     if "predicted_e_lambda" in metrics:
         out["predicted_e_lambda"] = predicted_force_error(run, scenario, window)
     return out
 
 
 __all__ = ["DENSE_PEAKS", "METRICS", "OPTIONAL_METRICS", "SETTLE_FRACTION", "STANDARD_METRICS",
-           "DensePeakMissing", "dense_peak", "measure", "metric_columns",
+           "SUMMARY_METRICS", "DensePeakMissing", "dense_peak", "measure", "metric_columns",
            "predicted_force_error", "settle_time", "steady_mask"]

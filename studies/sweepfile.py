@@ -67,7 +67,8 @@ DISTRIBUTIONS: dict[str, str] = {
     "uniform": "[low, high]", "normal": "[mean, std]", "loguniform": "[low, high]",
 }
 #: the study files shipped in the package (``posforce.studies``), by name
-PACKAGE_SWEEPS: tuple[str, ...] = ("kf", "adaptive_startup", "mismatch")
+PACKAGE_SWEEPS: tuple[str, ...] = ("kf", "adaptive_startup", "mismatch", "sample_period",
+                                   "torque_limits", "unilateral", "sensor_noise")
 
 
 @dataclass(frozen=True)
@@ -446,7 +447,8 @@ def point_scenario_text(base: dict, point: Point) -> str:
 STRUCTURE_KEYS: frozenset[str] = frozenset(
     {f"constraint.{k}" for k in TABLES["constraint"]}
     | {"adaptation.unknowns", "adaptation.projection", "loop.force_loop", "simulation.engine",
-       "simulation.method"})
+       "simulation.method", "control.sample_period", "control.delay", "sensor.noise_std",
+       "sensor.encoder_resolution", "actuators.rate_limit"})
 #: every combination of grid values is validated up to this many, else each pair of axes
 MAX_VALIDATED_COMBINATIONS = 2000
 #: the driver's memory per point [bytes]: its drawn values (8 a random axis, per draw),
