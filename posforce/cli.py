@@ -520,7 +520,8 @@ def build_parser():
 
     p = sub.add_parser("sweep", help="run a sweep file's points on Dask, results in Parquet")
     p.add_argument("file", metavar="FILE",
-                   help="sweep TOML, or a packaged study: kf, adaptive_startup, mismatch")
+                   help="sweep TOML, or a packaged study: kf, adaptive_startup, mismatch, "
+                        "sample_period, torque_limits, unilateral, sensor_noise")
     p.add_argument("--out", metavar="DIR", help="results directory (default logs/sweeps/NAME)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="a running Dask scheduler (default: a LocalCluster, one worker a core)")

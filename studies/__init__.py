@@ -7,5 +7,6 @@ index),
 :mod:`~posforce.studies.results` (the Parquet dataset ``results/``, appended as points
 finish),
 :mod:`~posforce.studies.plots` (the figures).  The shipped studies (package data):
-``kf.toml``, ``adaptive_startup.toml``, ``mismatch.toml``.
+``kf.toml``, ``adaptive_startup.toml``, ``mismatch.toml``, and issue 18's
+``sample_period.toml``, ``torque_limits.toml``, ``unilateral.toml``, ``sensor_noise.toml``.
 """
