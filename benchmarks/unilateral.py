@@ -9,6 +9,8 @@ alternated ``--repeat`` times (best of), on the compiled engine with
 
 * ``paper nonadaptive``, ``paper adaptive``: the 20 s paper scenario;
 * ``adaptive b_hat(0) = 0.9 b``: the adaptive case nearer its estimate;
+* ``adaptive, projection``: with ``[adaptation] projection = [0.2, 5.0]`` (its contact
+  force stays positive: the unilateral run's cost of watching for events);
 * ``nonadaptive, dropped 5 cm``: the tip released 5 cm above the floor (the bilateral run
   starts off the constraint and W(phi) pulls it down).
 
@@ -46,6 +48,7 @@ def rows():
         ("paper nonadaptive", s, "nonadaptive"),
         ("paper adaptive", s, "adaptive"),
         ("adaptive b_hat(0) = 0.9 b", replace(s, a_hat0_ratio=0.9), "adaptive"),
+        ("adaptive, projection", replace(s, projection=(0.2, 5.0)), "adaptive"),
         ("nonadaptive, dropped 5 cm", replace(s, q0=q0, on_constraint=False), "nonadaptive"),
     ]
 
