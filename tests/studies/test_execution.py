@@ -507,9 +507,11 @@ class DieAtPoint(_WorkerPlugin):
 def test_a_point_that_kills_its_worker_fails_alone_and_its_batch_s_finished_rows_are_kept(
         tmp_path):
     """One task of 4 points on one worker process; point 2 kills its worker whenever it
-    starts (no retry: allowed-failures 0).  Before: the task's 4 points ran again one by
-    one (points 0 and 1 twice).  Now points 0 and 1 are stored as the first worker ran
-    them, point 2 is a failed row "worker died", point 3 runs on the restarted worker."""
+    starts (one retry: allowed-failures 1, so that a point is given up after two deaths
+    and a worker lost to the load alone is no failure).  Before: the task's 4 points ran
+    again one by one (points 0 and 1 twice).  Now points 0 and 1 are stored as the first
+    worker ran them (the task's rerun took them too), point 2 is a failed row "worker
+    died", point 3 runs on a restarted worker."""
     import dask
     import distributed
 
@@ -519,7 +521,7 @@ def test_a_point_that_kills_its_worker_fails_alone_and_its_batch_s_finished_rows
     sweep = parse_sweep(STRUCTURES.replace('"loop.force_loop" = ["exact", "sensor"]\n', "")
                         .replace("[20.0, 21.0, 22.0]", "[20.0, 21.0, 22.0, 23.0]")
                         , "die.toml")
-    with dask.config.set({"distributed.scheduler.allowed-failures": 0}), \
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
             distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                                      dashboard_address="127.0.0.1:0",
                                      scheduler_kwargs={"dashboard": False},
