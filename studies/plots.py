@@ -142,10 +142,14 @@ def _line_figure(df, sweep: Sweep, axis: str, column: str, facet_keys, path: Pat
     ax.set_ylabel(f"std over {seeds} seeds of {_metric_label(column)}" if spread
                   else _metric_label(column))
     draws = f", mean and range of {sweep.draws} draws" if sweep.draws > 1 else ""
-    if seeds > 1 and not spread:
-        draws = f", mean, +-1 std (bars) and range of {seeds} seeds"
-    ax.set_title(f"sweep {sweep.name}: {_metric_label(column)}{draws}{_status_note(df)}",
-                 fontsize=9)
+    if seeds > 1:
+        draws = (f", std over {seeds} seeds" if spread
+                 else f", mean, +-1 std, range of {seeds} seeds")
+    title = f"sweep {sweep.name}: {_metric_label(column)}{draws}{_status_note(df)}"
+    if seeds > 1:  # two lines: the seeds' statistics below the metric
+        title = (f"sweep {sweep.name}: {_metric_label(column)}\n{draws[2:]}"
+                 f"{_status_note(df)}")
+    ax.set_title(title, fontsize=8)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
