@@ -252,6 +252,10 @@ def _simulate(args, sink, claims: list) -> int:
             s.pop("recording", None)
         _drop_if_empty(out, created)  # (cmd_simulate prints the failure, exit 1)
     if code:
+        # the recording process first writes and renames what it was handed (a failed
+        # run's last flush may be moments old): only then is an empty directory empty
+        if sink is not None:
+            sink.end()
         _drop_if_empty(out, created)
     if args.json:
         print(json.dumps(summaries, indent=1, default=float))
