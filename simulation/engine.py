@@ -281,7 +281,8 @@ class Engine:
         Kp = matrix("pos_Kp")
         if "a_hat" in ix:
             Gamma = matrix("adapt_Gamma")
-            V = lyapunov(ML, pick("s"), pick("e"), Kp, pick("a_hat") - ca.DM(d.a_true),
+            a_true = ca.vertcat(*[p[int(i)] for i in d.model.unknown_index])  # from theta
+            V = lyapunov(ML, pick("s"), pick("e"), Kp, pick("a_hat") - a_true,
                          ca.inv(Gamma))
         else:
             V = lyapunov(ML, pick("s"), pick("e"), Kp)
@@ -382,6 +383,13 @@ class Engine:
             os.replace(tmp_so, so)
 
     # ------------------------------------------------------------------ parameters
+    def rebind(self, diagram: Diagram, compiled: CompiledDiagram) -> None:
+        """This engine for another diagram of the same structure (:func:`structure_key`):
+        that diagram's parameter values, nothing built again."""
+        self.diagram, self.compiled = diagram, compiled
+        self.theta = self.layout.flat(compiled.params)
+        self.built_now = False
+
     def set_params(self, params: dict) -> None:
         """New parameter values (python-control's names, e.g. ``force_Kf``), merged over
         the diagram's: only ``theta`` changes, nothing is built again.
@@ -506,13 +514,60 @@ def signals_from(ys: np.ndarray, idx: dict, V: np.ndarray, points: np.ndarray
     return sig
 
 
-_ENGINES: dict = {}
+#: engines built in this process, by their diagram's structure and thread (engine_for);
+#: the most recently used :data:`ENGINES_KEPT`
+_ENGINES: dict[tuple[str, int], Engine] = {}
+ENGINES_KEPT = 16
+
+
+def structure_key(diagram: Diagram, compiled: CompiledDiagram) -> str:
+    """What an engine is built from besides its parameter values (``theta``): each block's
+    law Functions as serialized (with any constant a law holds), the wiring, the case and
+    the model's unknowns (which entries of ``plant_p`` V's true unknowns are).
+
+    Raises
+    ------
+    NoLaw
+        naming the blocks without a CasADi law.
+    """
+    missing = [b["name"] for b in compiled.blocks if getattr(b["sys"], "law", None) is None]
+    if missing:
+        raise NoLaw(", ".join(missing))
+    key = hashlib.sha256()
+    for b in compiled.blocks:
+        law = b["sys"].law
+        key.update(f"{b['name']} {b['in'].tolist()} {b['x']} {b['y']} {b['feedthrough']}\n"
+                   .encode())
+        for f in (law.out, law.upd, getattr(law, "jump", None)):
+            key.update(f.serialize().encode() if f is not None else b"-")
+    key.update(repr((compiled.order, sorted(compiled.signal_index().items(), key=str),
+                     int(compiled.system.nstates), diagram.case,
+                     list(diagram.model.unknown_index))).encode())
+    return key.hexdigest()
 
 
 def engine_for(diagram: Diagram, compiled: CompiledDiagram | None = None) -> Engine:
-    """The engine of a diagram (raises :class:`NoLaw` naming a block without a law)."""
-    return Engine(diagram, compiled)
+    """The engine of a diagram: the one built before in this thread for a diagram of the
+    same structure (:func:`structure_key`), given this diagram's parameter values (nothing
+    is built again), else a new one.
+
+    Raises
+    ------
+    NoLaw
+        naming a block without a law.
+    """
+    compiled = compiled or CompiledDiagram(diagram.system)
+    key = (structure_key(diagram, compiled), threading.get_ident())
+    eng = _ENGINES.pop(key, None)
+    if eng is None:
+        eng = Engine(diagram, compiled)
+    else:
+        eng.rebind(diagram, compiled)
+    _ENGINES[key] = eng  # the most recently used last
+    while len(_ENGINES) > ENGINES_KEPT:
+        _ENGINES.pop(next(iter(_ENGINES)))
+    return eng
 
 
 __all__ = ["DRAWING", "Engine", "MONITORED", "NoLaw", "compiler", "diagram_layout",
-           "engine_for", "signals_from"]
+           "engine_for", "signals_from", "structure_key"]

@@ -198,10 +198,10 @@ def _engine_for(diagram: Diagram, compiled: CompiledDiagram, name: str):
     """The CasADi engine of the diagram, or None (python engine; a notice says why)."""
     if name != "compiled":
         return None
-    from .engine import Engine, NoLaw
+    from .engine import NoLaw, engine_for
 
     try:
-        return Engine(diagram, compiled)
+        return engine_for(diagram, compiled)  # one per structure: new parameters only
     except NoLaw as exc:
         _notice(f"block {exc} has no CasADi law: running {diagram.case} on the "
                 "python engine")

@@ -448,9 +448,6 @@ metrics = ["final_abs_e1", "rhs_evaluations"]
 """
 
 
-@pytest.mark.xfail(strict=True, reason="issue 20 item 4 needs a change in simulation/: "
-                   "simulate() builds the diagram's engine (SX composition, Jacobian, "
-                   "library lookup) anew for every point")
 def test_a_batch_over_a_structure_axis_builds_each_structure_s_engine_once(monkeypatch):
     """A task of 6 points over 2 structures (the force loop) and 3 plant masses: the engine
     of each structure is built at most once, the other points of that structure reuse it
@@ -469,10 +466,20 @@ def test_a_batch_over_a_structure_axis_builds_each_structure_s_engine_once(monke
         real(self, diagram, *args, **kwargs)
 
     monkeypatch.setattr(engine.Engine, "__init__", counting)
+    engine._ENGINES.clear()  # none kept from other tests
     rows = run_batch([points[i] for i in range(len(points))], options_for(points, ["b"]))
     assert [r["status"] for r in rows] == ["completed"] * 6, [r["reason"] for r in rows]
     assert len({r["final_abs_e1"] for r in rows}) == 6  # each point its own parameters
-    assert len(builds) == len(set(builds)) <= 2, builds
+    assert sorted(builds) == ["exact", "sensor"], builds
+    # the same points, each on an engine built for it alone: the same rows
+    fresh = []
+    for i in range(len(points)):
+        engine._ENGINES.clear()
+        fresh += run_batch([points[i]], options_for(points, ["b"]))
+    assert len(builds) == 2 + 6
+    for a, b in zip(rows, fresh, strict=True):
+        assert (a["final_abs_e1"], a["rhs_evaluations"]) == (b["final_abs_e1"],
+                                                             b["rhs_evaluations"])
 
 
 try:
