@@ -47,6 +47,12 @@ def generated_module(inputs: ModelInputs | None = None) -> ModuleType:
             cache.write_generated(path, source)
     module = cache.load_generated(path)
     module.INPUTS = inputs
+    # the bundles as loaded (name -> function), before anyone replaces an attribute of
+    # the module (a test's mutant): what posforce.derivation.symbolic evaluates on SX
+    module.BUNDLES = {
+        name: value for name, value in vars(module).items()
+        if callable(value) and getattr(value, "__module__", None) == module.__name__
+        and not name.startswith("_") and not name.endswith(("_nb", "_into"))}
     _MODULES[key] = module
     return module
 

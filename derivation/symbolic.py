@@ -71,11 +71,10 @@ class CasadiModel:
         self.outputs: dict[str, list[str]] = {}
         self.args: dict[str, list[str]] = {}
         self._source: dict = {}
-        for name, value in vars(module).items():
-            if not (callable(value) and getattr(value, "__module__", None) == module.__name__):
-                continue
-            if name.endswith(("_nb", "_into")) or name.startswith("_"):
-                continue
+        # the bundles as the module was loaded (derivation.numeric.generated_module), not
+        # its attributes now: one replaced meanwhile (a test's mutant of a generated
+        # function) is not what the model's CasADi Functions are built from
+        for name, value in module.BUNDLES.items():
             self.args[name] = list(inspect.signature(value).parameters)
             self._source[name] = value
 
