@@ -304,11 +304,18 @@ def test_a_2000_sample_run_stays_under_5_mb(tmp_path):
     assert size < 5e6
 
 
-def test_sigint_during_a_segment_waits_for_it(tmp_path, monkeypatch):
-    import signal as sg
+@pytest.fixture
+def python_sigint_handler():
+    """Python's SIGINT handler for the test (a runner started in the background by a shell
+    without job control inherits SIGINT ignored, and Python then installs none)."""
+    from tests.processes import python_sigint
 
-    if sg.getsignal(sg.SIGINT) is not sg.default_int_handler:
-        pytest.skip("SIGINT handler replaced by the test runner")
+    with python_sigint():
+        yield
+
+
+def test_sigint_during_a_segment_waits_for_it(tmp_path, monkeypatch, python_sigint_handler):
+    import signal as sg
     segs, static = synthetic_run(300, 3, t_end=3.0)
     rec = open_recording(tmp_path / "int.rrd", "nonadaptive", static, notify=lambda m: None,
                          send_every=0.0)  # each segment sent as it comes
@@ -368,12 +375,9 @@ def test_spawn_without_display_records_to_file(tmp_path, monkeypatch):
 
 
 def test_a_sigint_while_the_stream_is_set_up_leaves_no_file_and_no_broken_stream(
-        tmp_path, monkeypatch):
+        tmp_path, monkeypatch, python_sigint_handler):
     import gc
     import signal as sg
-
-    if sg.getsignal(sg.SIGINT) is not sg.default_int_handler:
-        pytest.skip("SIGINT handler replaced by the test runner")
     real = rr.RecordingStream
     built = []
 
