@@ -298,6 +298,23 @@ class _PeakTracker:
         self.hi = np.maximum(self.hi, val.max(axis=0))
         self.lo = np.minimum(self.lo, m.min(axis=0))
 
+    def raising(self, cols: np.ndarray, value: np.ndarray) -> list[tuple[int, int]]:
+        """Of candidate values ``value`` of the monitored signals ``cols`` (one each), those
+        that would raise a running peak (or lower a signed signal's running minimum), the
+        largest per signal and direction: (index into the candidates, direction +1 / -1)."""
+        best = []
+        for sign in (1, -1):
+            if sign > 0:
+                score = np.where(self.signed[cols], value, np.abs(value))
+                up = score > self.hi[cols]
+            else:
+                score = np.where(self.signed[cols], -value, -np.inf)
+                up = score > -self.lo[cols]
+            for col in np.unique(cols[up]):
+                sel = np.flatnonzero(up & (cols == col))
+                best.append((int(sel[np.argmax(score[sel])]), sign))
+        return best
+
     def candidates(self, m: np.ndarray) -> tuple[list[int], list[int]]:
         """From sub-samples ``m`` (n, n_monitored): the samples that would raise a running
         peak (per signal and direction, the largest), and the samples around which an
@@ -525,19 +542,7 @@ class _CvodesStepper:
         ivals, cols, _, value = _Hermite.extrema(ts, m, md)
         keep = np.isin(ivals, np.asarray(pairs))
         ivals, cols, value = ivals[keep], cols[keep], value[keep]
-        found = []
-        for sign in (1, -1):
-            if sign > 0:
-                score = np.where(tr.signed[cols], value, np.abs(value))
-                record = tr.hi[cols]
-            else:
-                score = np.where(tr.signed[cols], -value, -np.inf)
-                record = -tr.lo[cols]
-            up = score > record
-            for col in np.unique(cols[up]):
-                sel = np.flatnonzero(up & (cols == col))
-                k = sel[np.argmax(score[sel])]
-                found.append((int(ivals[k]), int(col), sign))
+        found = [(int(ivals[k]), int(cols[k]), sign) for k, sign in tr.raising(cols, value)]
         return sorted(set(found))
 
     def _extremum(self, ft: np.ndarray, fx: np.ndarray, fm: np.ndarray, col: int,

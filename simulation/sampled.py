@@ -411,17 +411,8 @@ class SampledStepper:
             ivals, cols, tstar, value = _Hermite.extrema(seq_t[ends], nm, nmd)
             inside = ivals % 2 == 0  # (after t_k, before t_{k+1}); not across an instant
             ivals, cols, tstar, value = (v[inside] for v in (ivals, cols, tstar, value))
-            for sign in (1.0, -1.0):
-                if sign > 0:
-                    score = np.where(tracker.signed[cols], value, np.abs(value))
-                    up = score > tracker.hi[cols]
-                else:
-                    score = np.where(tracker.signed[cols], -value, -np.inf)
-                    up = score > -tracker.lo[cols]
-                for col in np.unique(cols[up]):
-                    sel = np.flatnonzero(up & (cols == col))
-                    best = sel[np.argmax(score[sel])]
-                    found.append((intervals[ivals[best] // 2], float(tstar[best])))
+            for best, _ in tracker.raising(cols, value):
+                found.append((intervals[ivals[best] // 2], float(tstar[best])))
             if lam_col is not None:
                 for i in crossing:
                     r = intervals.index(i)

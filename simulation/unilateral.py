@@ -394,18 +394,8 @@ class UnilateralStepper:
         ivals, cols, tstar, value = _Hermite.extrema(ts[near], m[near], rates.at(near))
         keep = near[np.minimum(ivals + 1, near.size - 1)] == near[ivals] + 1
         ivals, cols, tstar, value = ivals[keep], cols[keep], tstar[keep], value[keep]
-        found: set[tuple[int, float]] = set()
-        for sign in (1.0, -1.0):
-            if sign > 0:
-                score = np.where(tracker.signed[cols], value, np.abs(value))
-                up = score > tracker.hi[cols]
-            else:
-                score = np.where(tracker.signed[cols], -value, -np.inf)
-                up = score > -tracker.lo[cols]
-            for col in np.unique(cols[up]):
-                sel = np.flatnonzero(up & (cols == col))
-                best = sel[np.argmax(score[sel])]
-                found.add((int(near[ivals[best]]), float(tstar[best])))
+        found = {(int(near[ivals[best]]), float(tstar[best]))
+                 for best, _ in tracker.raising(cols, value)}
         for i, t in sorted(found):
             out.append((t, self._to(float(ts[i]), xs[i], t)))
         return out
