@@ -381,6 +381,12 @@ class Recorder:
         self._last_send = time.perf_counter()
 
     def _send(self, t: np.ndarray, sig: Mapping[str, np.ndarray]) -> None:
+        # Rerun stores float32: a finite but absurd value (a state of 1e300 before a run
+        # diverges) is stored as inf, without a warning on the command's stderr
+        with np.errstate(over="ignore", invalid="ignore"):
+            self._send_columns(t, sig)
+
+    def _send_columns(self, t: np.ndarray, sig: Mapping[str, np.ndarray]) -> None:
         rec = self.rec
         idx = [rr.TimeColumn(TIMELINE, duration=t)]
         for path, (name, col) in SCALAR_ENTITIES.items():

@@ -985,7 +985,10 @@ def simulate(
             # a failed run keeps the whole chunks integrated before the failure too (the
             # chunk that failed is not among them): what it records does not depend on
             # when the last flush happened to be
-            if status in ("completed", "failed"):
+            # (a run that failed before it integrated anything beyond its initial state
+            # records nothing: "nothing recorded", no file of one sample)
+            began = bool(chunks) or sum(p.size for p in pending_t) > 1
+            if status == "completed" or (status == "failed" and began):
                 try:
                     flush()
                 except (KeyboardInterrupt, SystemError) as exc:  # Ctrl-C in the last flush

@@ -247,7 +247,7 @@ logged = sink.RemoteRecorder.log_segment
 
 def log_then_kill(self, t, signals):
     logged(self, t, signals)
-    if self.segments == 2:  # the file is being written: the recording process dies
+    if self.segments == 1:  # the file is being written: the recording process dies
         deadline = time.monotonic() + 60
         while not partial_path(self.path).exists() and time.monotonic() < deadline:
             time.sleep(0.01)

@@ -40,7 +40,9 @@ def test_ctrl_c_inside_a_diverging_chunk_interrupts_it(monkeypatch, capfd):
 
     monkeypatch.setattr(runner._CvodesStepper, "_integrate", watched)
     monkeypatch.setattr(runner, "FIRST_CHUNK", 4096)
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # Python's handler for the test (a runner started in the background by a shell
+    # without job control inherits SIGINT ignored)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
 
     def fire():
         if long_chunk.wait(timeout=600):
@@ -50,7 +52,10 @@ def test_ctrl_c_inside_a_diverging_chunk_interrupts_it(monkeypatch, capfd):
     sender = threading.Thread(target=fire, daemon=True)
     sender.start()
     capfd.readouterr()
-    run = simulate(s, "nonadaptive", progress=False)
+    try:
+        run = simulate(s, "nonadaptive", progress=False)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     sender.join(timeout=5)
     err = capfd.readouterr().err
     assert long_chunk.is_set()
