@@ -43,11 +43,11 @@ class RecordingCommand:
 @contextmanager
 def recording_command(tmp_path: Path, env: dict[str, str] | None = None
                       ) -> Iterator[RecordingCommand]:
-    """``posforce simulate`` of tests/data/interrupt.toml's adaptive case in ``tmp_path``, in
-    a session of its own, handed over once its recording process has written to the
+    """``posforce simulate`` of tests/data/interrupt_long.toml's adaptive case in
+    ``tmp_path``, in a session of its own, handed over once its recording process has written to the
     partial recording (and 0.3 s more, so that the run is under way).  On leaving, the
     command and its child processes are killed if they are still alive."""
-    shutil.copy(DATA / "interrupt.toml", tmp_path / "interrupt.toml")
+    shutil.copy(DATA / "interrupt_long.toml", tmp_path / "interrupt.toml")
     path = tmp_path / "out" / "adaptive.rrd"
     proc = subprocess.Popen(
         [sys.executable, "-m", "posforce", "simulate", "--scenario", "interrupt.toml",

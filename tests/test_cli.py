@@ -37,6 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parent / "data"
 SHORT = DATA / "short.toml"
 INTERRUPT = DATA / "interrupt.toml"
+INTERRUPT_LONG = DATA / "interrupt_long.toml"
 CASES = ("nonadaptive", "adaptive")
 FIGURES = (
     "fig2_platform_path.png",
@@ -533,22 +534,24 @@ def test_sigint_while_the_figures_are_drawn_keeps_the_recordings_and_no_partial_
     assert not list(out.glob(".*.tmp"))
 
 
-def test_sigint_1_s_after_the_adaptive_recording_opens_keeps_series(tmp_path):
+def test_sigint_while_the_adaptive_run_integrates_keeps_series(tmp_path):
     # the first 0.5 s of simulated time hold most of the adaptive run's computing: the
-    # runner must hand the recorder what it has integrated while it integrates
-    # (the paper's 20 s, sampled every ms: still integrating 1 s after the file opens)
-    shutil.copy(INTERRUPT, tmp_path / "interrupt.toml")
+    # runner must hand the recorder what it has integrated while it integrates. The
+    # SIGINT comes 0.25 s after the file opens; the scenario's 2000 s keep the
+    # integration going well beyond that (tests/data/interrupt_long.toml)
+    shutil.copy(INTERRUPT_LONG, tmp_path / "interrupt.toml")
     path = tmp_path / "out" / "adaptive.rrd"
     code, stderr = _interrupt_when(
         [*_MODULE, "simulate", "--scenario", "interrupt.toml", "--out", "out", "--case",
          "adaptive", "--no-figures"], tmp_path, lambda p: partial_path(path).exists(),
-        delay=1.0)
+        delay=0.25)
     assert code == 130, (code, stderr)
     line = _one_line(stderr)
     assert "interrupted" in line, line
     assert path.exists(), f"no recording kept: {line}"
     t, signals, meta = read_recording(path)
-    assert t.size > 1 and t[0] == 0.0 and t[-1] < 200.0
+    print(f"SIGINT 0.25 s after the file opened: recorded up to t = {t[-1]:.3f} s")
+    assert t.size > 1 and t[0] == 0.0 and t[-1] < 2000.0
     for name in ("e", "e_lambda", "phi", "a_hat", "V"):
         assert signals[name].shape[0] == t.size and np.all(np.isfinite(signals[name])), name
     assert meta["extra"]["status"] == "interrupted"

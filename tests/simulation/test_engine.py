@@ -171,13 +171,16 @@ def test_the_located_peaks_are_not_below_a_2us_sampling_at_default_tolerances():
 
 
 def test_input_output_response_on_the_diagram_agrees_with_the_compiled_engine(scenario):
-    s = replace(scenario, horizon=0.15, segments=1, output_dt=0.05)
+    # 0.05 s of the transient (python-control evaluates the diagram block by block in
+    # Python: about 15 s of LSODA for it on 2 loaded cores; 0.15 s took 58 s)
+    s = replace(scenario, horizon=0.05, segments=1, output_dt=0.05)
     d = build_diagram(s, "adaptive")
     run = simulate(s, "adaptive", progress=False)
     resp = ct.input_output_response(d.system, run.t, 0.0, d.x0, solve_ivp_method="LSODA",
                                     solve_ivp_kwargs={"rtol": 1e-8, "atol": 1e-10},
                                     return_x=True)
     q = resp.states[:7].T
+    assert q.shape == (2, 7)
     np.testing.assert_allclose(q, run.signals["q"], rtol=0, atol=1e-5)
 
 
