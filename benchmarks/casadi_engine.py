@@ -31,28 +31,12 @@ import time
 from dataclasses import replace
 
 import numpy as np
+from _measures import deviation  # this folder: the script's own (sys.path[0])
 
 #: the numba engine's default: its compiled BDF (nonadaptive) and RK45 (adaptive) were scipy's
 #: BDF and RK45 step for step (its tests checked it), with the same peak samples (every
 #: accepted step and its dense midpoint), which the runner still takes on scipy's solvers
 OLD_DEFAULT = {"nonadaptive": "BDF", "adaptive": "RK45"}
-PEAKS = ("peak_abs_e1", "peak_abs_e2", "peak_abs_e3", "peak_abs_e_lambda", "peak_abs_torque",
-         "peak_abs_u_f")
-
-
-def deviation(run, ref) -> tuple[float, float]:
-    """(largest relative deviation of the final values, of the peaks) against ``ref``."""
-    finals = []
-    for name in ("e", "e_lambda", "a_hat"):
-        a, b = run.signals[name][-1], ref.signals[name][-1]
-        if b.size:
-            scale = np.maximum(np.abs(ref.signals[name]).max(axis=0), 1e-300)
-            finals.append(float(np.max(np.abs(a - b) / scale)))
-    peaks = [abs(run.summary[k] - ref.summary[k]) / abs(ref.summary[k]) for k in PEAKS]
-    if run.summary.get("max_a_hat"):
-        for k in ("max_a_hat", "min_a_hat"):
-            peaks.append(abs(run.summary[k][0] - ref.summary[k][0]) / abs(ref.summary[k][0]))
-    return max(finals), max(peaks)
 
 
 def main() -> int:

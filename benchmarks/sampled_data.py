@@ -12,9 +12,10 @@ For the 20 s paper scenario (nonadaptive, adaptive) and the adaptive case with
   per-sample steps alone (jump + CVODES over each interval, one C++ call per chunk);
 * the sampled run's own integration error: the same sampled loop at 1e-3 of the
   tolerances, as the largest relative deviation of the final e, e_lambda, a_hat (to
-  their peaks) and of the summary's peaks; and the sampling's effect, the same
-  deviations of the sampled run from the continuous one (the sampling's, not the
-  integrator's, when the integration error is far smaller).
+  their peaks) and of the summary's peaks (in the adaptive cases b_hat's extrema too;
+  ``benchmarks/_measures.py``, shared with ``casadi_engine.py``); and the sampling's
+  effect, the same deviations of the sampled run from the continuous one (the
+  sampling's, not the integrator's, when the integration error is far smaller).
 
 The issue's target: the adaptive 20 s run at T_s = 1 ms integrates in at most 0.5 s.
 The paper's adaptive loop diverges when sampled at 1 ms (b_hat crosses zero in its
@@ -32,23 +33,9 @@ import tempfile
 import time
 from dataclasses import replace
 
-import numpy as np
+from _measures import deviation  # this folder: the script's own (sys.path[0])
 
-PEAKS = ("peak_abs_e1", "peak_abs_e2", "peak_abs_e3", "peak_abs_e_lambda", "peak_abs_torque",
-         "peak_abs_u_f")
 TARGET_S = 0.5
-
-
-def deviation(run, ref) -> tuple[float, float]:
-    """(largest relative deviation of the final values, of the peaks) against ``ref``."""
-    finals = []
-    for name in ("e", "e_lambda", "a_hat"):
-        a, b = run.signals[name][-1], ref.signals[name][-1]
-        if b.size:
-            scale = np.maximum(np.abs(ref.signals[name]).max(axis=0), 1e-300)
-            finals.append(float(np.max(np.abs(a - b) / scale)))
-    peaks = [abs(run.summary[k] - ref.summary[k]) / abs(ref.summary[k]) for k in PEAKS]
-    return max(finals), max(peaks)
 
 
 def main() -> int:
@@ -141,7 +128,8 @@ def main() -> int:
             met = best["sampled, delay 0"][0]
     print("\nint. error: the sampled run against the same sampled loop at 1e-3 of the "
           "tolerances; sampling effect: the sampled run against the continuous one "
-          "(finals / peaks, relative: final e, e_lambda, a_hat to their peaks)")
+          "(finals / peaks, relative: final e, e_lambda, a_hat to their peaks; the peaks "
+          "with b_hat's min and max in the adaptive cases)")
     if met is not None:
         verdict = "met" if met <= TARGET_S else "NOT met"
         print(f"target: the adaptive 20 s run at T_s = {T:g} s integrates in at most "
