@@ -83,6 +83,7 @@ import signal
 import sys
 import tempfile
 import threading
+from collections.abc import Callable
 
 import casadi as ca
 import numpy as np
@@ -201,23 +202,18 @@ class SampledStepper:
 
     def __init__(self, engine, scenario, x0: np.ndarray, grid: np.ndarray, method: str,
                  auto: bool):
-        from .runner import AUTO_TOLERANCE_FACTOR, CVODES, _PeakTracker
+        from .runner import CVODES, _PeakTracker
 
-        if engine is None or method not in CVODES:
-            raise IntegrationError(
-                f"[control] sample_period = {scenario.sample_period!r} needs the compiled "
-                f"engine and CVODES ([simulation] method = \"auto\" or cvodes-*), not "
-                f"{method} on the {'compiled' if engine is not None else 'python'} engine")
-        self.engine = engine
-        self.grid = grid
         # "auto": Adams' functional iteration (CVODES restarts at every sample instant,
         # where BDF's Newton iteration would set up its Jacobian again; within one sample
         # interval the step is bounded by T_s), BDF where a fast lag makes the loop stiff
-        if auto:
-            method = "cvodes-bdf" if _has_lag(engine) else "cvodes-adams"
-        self.name = method
-        scale = AUTO_TOLERANCE_FACTOR if auto else 1.0
-        self.rtol, self.atol = float(scenario.rtol) * scale, float(scenario.atol) * scale
+        self.name, self.rtol, self.atol = _cvodes_settings(
+            engine, scenario, method, auto,
+            f"[control] sample_period = {scenario.sample_period!r}",
+            lambda: "cvodes-bdf" if _has_lag(engine) else "cvodes-adams")
+        method = self.name
+        self.engine = engine
+        self.grid = grid
         self.T_s = float(scenario.sample_period)
         self.instants = sample_instants(self.T_s, float(scenario.horizon))
         self.x = np.asarray(x0, dtype=float).copy()
@@ -515,6 +511,50 @@ def noise_register(engine) -> slice | None:
         if rows:
             return slice(b["x"].start + rows[0], b["x"].start + rows[-1] + 1)
     return None
+
+
+def _cvodes_settings(engine, scenario, method: str, auto: bool, what: str,
+                     auto_method: Callable[[], str]) -> tuple[str, float, float]:
+    """The CVODES method and tolerances of a stepper built on the compiled engine (the
+    sampled-data loop's, the unilateral floor's).
+
+    Parameters
+    ----------
+    engine
+        The compiled engine (:class:`posforce.simulation.engine.Engine`), None on the
+        python engine.
+    scenario
+        The scenario (its ``rtol`` and ``atol``).
+    method
+        The runner's method name.
+    auto
+        ``method = "auto"``: the method is ``auto_method()``'s and the tolerances are
+        the scenario's times the runner's ``AUTO_TOLERANCE_FACTOR``.
+    what
+        The scenario key that needs CVODES, for the error's line.
+    auto_method
+        The CVODES method of ``method = "auto"`` (called with a compiled engine only).
+
+    Returns
+    -------
+    tuple
+        (the CVODES method name, rtol, atol).
+
+    Raises
+    ------
+    IntegrationError
+        on the python engine or a method that is not CVODES.
+    """
+    from .runner import AUTO_TOLERANCE_FACTOR, CVODES
+
+    if engine is None or method not in CVODES:
+        raise IntegrationError(
+            f"{what} needs the compiled engine and CVODES ([simulation] method = \"auto\" "
+            f"or cvodes-*), not {method} on the "
+            f"{'compiled' if engine is not None else 'python'} engine")
+    scale = AUTO_TOLERANCE_FACTOR if auto else 1.0
+    return (auto_method() if auto else method, float(scenario.rtol) * scale,
+            float(scenario.atol) * scale)
 
 
 def _has_lag(engine) -> bool:

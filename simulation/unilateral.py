@@ -52,7 +52,7 @@ from scipy.optimize import brentq
 from ..blocks.plant import UNILATERAL_STATES, impact_function
 from ..errors import BudgetExceeded, IntegrationError
 from .events import EVENT_TOL, locate
-from .sampled import _quiet_failure
+from .sampled import _cvodes_settings, _quiet_failure
 
 #: sub-samples per output interval on which the event function is sampled
 SUBSAMPLES = 4
@@ -99,19 +99,15 @@ class UnilateralStepper:
 
     def __init__(self, engine, scenario, x0: np.ndarray, grid: np.ndarray, method: str,
                  auto: bool):
-        from .runner import AUTO_TOLERANCE_FACTOR, CVODES, _PeakTracker
+        from .runner import CVODES, _PeakTracker
 
-        if engine is None or method not in CVODES:
-            raise IntegrationError(
-                f"[constraint] unilateral = true needs the compiled engine and CVODES, not "
-                f"{method} on the {'compiled' if engine is not None else 'python'} engine")
+        # "auto": BDF (in the air the controllers, built for contact, make the loop stiff)
+        self.name, self.rtol, self.atol = _cvodes_settings(
+            engine, scenario, method, auto, "[constraint] unilateral = true",
+            lambda: AUTO_METHOD)
+        self.method = CVODES[self.name]
         self.engine = engine
         self.grid = grid
-        if auto:  # BDF: in the air the controllers, built for contact, make the loop stiff
-            method = AUTO_METHOD
-        self.name, self.method = method, CVODES[method]
-        scale = AUTO_TOLERANCE_FACTOR if auto else 1.0
-        self.rtol, self.atol = float(scenario.rtol) * scale, float(scenario.atol) * scale
         plant = next(b for b in engine.compiled.blocks if b["name"] == "plant")
         off = plant["x"].start
         S = UNILATERAL_STATES
