@@ -12,11 +12,7 @@ nothing written.
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -36,8 +32,9 @@ from posforce.simulation.scenario import (
     scenario_from_dict,
     scenario_to_dict,
 )
+from tests.simulation.common import assert_file_refused, assert_table_round_trip, run_stepper
+from tests.test_cli import posforce
 
-ROOT = Path(__file__).resolve().parents[2]
 #: the sensor loop (tau = 1 ms, K_f = 100) holds only sampled well below its lag
 #: (test_sampled.py::test_the_sensor_loop_is_stable_only_sampled_well_below_its_lag)
 T_S = 1e-5
@@ -80,13 +77,7 @@ def test_the_register_holds_n_k_before_t_k_and_the_latched_torque_reads_it():
     assert rows is not None and rows.stop - rows.start == 1
     grid = np.arange(301) * T_S
     grid[-1] = s.horizon
-    stepper = SampledStepper(e, s, d.x0, grid, "cvodes-bdf", auto=True)
-    ts, xs = [np.zeros(1)], [d.x0[None, :]]
-    while not stepper.done:
-        (t, x), _ = stepper.advance(s.horizon)
-        ts.append(t)
-        xs.append(x)
-    t, x = np.concatenate(ts), np.concatenate(xs)
+    stepper, t, x = run_stepper(e, s, d.x0, grid)
     assert t.size == 301 and stepper.noise.drawn == 301
     n = noise_draws(0.3, 11, 301)
     assert np.array_equal(x[:, rows], n)  # n_0 in x0, then n_k at t_k
@@ -191,27 +182,11 @@ def test_sensor_keys_are_read_recorded_and_a_sweep_axis():
                             "loop": {"force_loop": "sensor"},
                             "control": {"sample_period": T_S}})
     assert (s.sensor_noise_std, s.sensor_seed) == (0.25, 5)
-    data = scenario_to_dict(s)
-    assert data["sensor"] == {"bias": [0.0], "noise_std": 0.25, "seed": 5,
-                              "encoder_resolution": None}
-    assert scenario_from_dict(data) == s
+    assert_table_round_trip(s, "sensor", {"bias": [0.0], "noise_std": 0.25, "seed": 5,
+                                          "encoder_resolution": None}, "nonadaptive",
+                            ("sensor.seed", "sensor.noise_std", "sensor.encoder_resolution"))
     assert scenario_to_dict(paper_scenario())["sensor"] == {
         "bias": [0.0], "noise_std": 0.0, "seed": 0, "encoder_resolution": None}
-    from posforce.recording.schema import static_metadata
-    from posforce.studies.sweepfile import _Fail, _scenario_key
-
-    meta = static_metadata(s, "nonadaptive")
-    assert meta["scenario"]["sensor"] == {"bias": [0.0], "noise_std": 0.25, "seed": 5,
-                                          "encoder_resolution": None}
-    for key in ("sensor.seed", "sensor.noise_std", "sensor.encoder_resolution"):
-        assert _scenario_key(key, _Fail("x"), "axis") == key
-
-
-def _env() -> dict:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [env.get("PYTHONPATH")])])
-    env["MPLBACKEND"] = "Agg"
-    return env
 
 
 def test_posforce_sweep_with_a_seed_axis_has_the_seed_as_a_column(tmp_path):
@@ -224,9 +199,8 @@ def test_posforce_sweep_with_a_seed_axis_has_the_seed_as_a_column(tmp_path):
         '"sensor.noise_std" = 0.1\n"simulation.horizon" = 0.003\n'
         '"simulation.output_dt" = 0.001\n'
         '[axes]\n"sensor.seed" = [0, 1, 0]\n', encoding="utf-8")
-    proc = subprocess.run([sys.executable, "-m", "posforce", "sweep", "noise.toml", "--out",
-                           "out", "--workers", "1", "--no-figures"], cwd=tmp_path, env=_env(),
-                          capture_output=True, text=True, timeout=600)
+    proc = posforce("sweep", "noise.toml", "--out", "out", "--workers", "1", "--no-figures",
+                    cwd=tmp_path, timeout=600)
     assert proc.returncode == 0, proc.stderr
     table = pq.read_table(tmp_path / "out" / "results").to_pandas().sort_values("point")
     assert list(table["status"]) == ["completed"] * 3
@@ -272,15 +246,4 @@ SAMPLED = "[control]\nsample_period = 1e-5\n"
      ["[sensor] noise_std = '0.5 N'", "number"]),
 ])
 def test_bad_noise_in_a_file_is_one_line_exit_2_and_nothing_written(tmp_path, text, words):
-    (tmp_path / "scenario.toml").write_text(text, encoding="utf-8")
-    before = sorted(p.name for p in tmp_path.iterdir())
-    proc = subprocess.run([sys.executable, "-m", "posforce", "simulate", "--scenario",
-                           "scenario.toml", "--out", "out"], cwd=tmp_path, env=_env(),
-                          capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
-    for w in words:
-        assert w in lines[0], (w, lines[0])
-    assert "Traceback" not in proc.stderr and proc.stdout == ""
-    assert sorted(p.name for p in tmp_path.iterdir()) == before
+    assert_file_refused(tmp_path, text, words)

@@ -14,10 +14,7 @@ errors are the true state's, a fine encoder is the exact loop, a coarse one anot
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -39,8 +36,8 @@ from posforce.simulation.scenario import (
     scenario_from_dict,
     scenario_to_dict,
 )
+from tests.simulation.common import assert_file_refused, assert_table_round_trip, run_stepper
 
-ROOT = Path(__file__).resolve().parents[2]
 PERIODS = np.array([2e-3, 1e-3, 5e-4, 2.5e-4])
 
 
@@ -97,13 +94,8 @@ def _stepped(scenario, case="nonadaptive"):
     e = Engine(d)
     grid = np.arange(0.0, scenario.horizon + 0.5 * scenario.output_dt, scenario.output_dt)
     grid[-1] = min(grid[-1], scenario.horizon)
-    stepper = SampledStepper(e, scenario, d.x0, grid, "cvodes-bdf", auto=True)
-    ts, xs = [np.zeros(1)], [d.x0[None, :]]
-    while not stepper.done:
-        (t, x), _ = stepper.advance(scenario.horizon)
-        ts.append(t)
-        xs.append(x)
-    return e, np.concatenate(ts), np.concatenate(xs)
+    _, t, x = run_stepper(e, scenario, d.x0, grid)
+    return e, t, x
 
 
 def _registers(e):
@@ -239,17 +231,9 @@ def test_control_keys_are_read_recorded_and_a_sweep_axis():
     assert TABLES["control"] == ("sample_period", "delay")
     s = scenario_from_dict({"control": {"sample_period": 0.002, "delay": 1}})
     assert (s.sample_period, s.delay) == (0.002, 1)
-    data = scenario_to_dict(s)
-    assert data["control"] == {"sample_period": 0.002, "delay": 1}
-    assert scenario_from_dict(data) == s
+    assert_table_round_trip(s, "control", {"sample_period": 0.002, "delay": 1}, "adaptive",
+                            ("control.sample_period", "control.delay"))
     assert scenario_to_dict(paper_scenario())["control"] == {"sample_period": None, "delay": 0}
-    from posforce.recording.schema import static_metadata
-    from posforce.studies.sweepfile import _Fail, _scenario_key
-
-    meta = static_metadata(s, "adaptive")
-    assert meta["scenario"]["control"] == {"sample_period": 0.002, "delay": 1}
-
-    assert _scenario_key("control.sample_period", _Fail("x"), "axis") == "control.sample_period"
 
 
 @pytest.mark.parametrize(("changes", "words"), [
@@ -278,21 +262,7 @@ def test_bad_control_in_python_names_the_key(changes, words):
     ("[control]\nperiod = 0.001\n", ["unknown key [control] period"]),
 ])
 def test_bad_control_in_a_file_is_one_line_exit_2_and_nothing_written(tmp_path, text, words):
-    (tmp_path / "scenario.toml").write_text(text, encoding="utf-8")
-    before = sorted(p.name for p in tmp_path.iterdir())
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [env.get("PYTHONPATH")])])
-    env["MPLBACKEND"] = "Agg"
-    proc = subprocess.run([sys.executable, "-m", "posforce", "simulate", "--scenario",
-                           "scenario.toml", "--out", "out"], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
-    for w in words:
-        assert w in lines[0], (w, lines[0])
-    assert "Traceback" not in proc.stderr and proc.stdout == ""
-    assert sorted(p.name for p in tmp_path.iterdir()) == before
+    assert_file_refused(tmp_path, text, words)
 
 
 # ------------------------------------------------------------------ Ctrl-C
