@@ -287,14 +287,8 @@ class SampledStepper:
         args = [self.x, tk[None, :], H[None, :], self.theta]
         if self.noise is not None:
             args.append(self._noise(k0, n).T)
-        with _quiet_failure() as call:
-            try:
-                xe, xj = self._mapped(n)(*args)
-            except RuntimeError as exc:
-                call.failure()
-                if call.interrupted:
-                    raise KeyboardInterrupt from None
-                raise self._failure(exc, float(tk[0]), float(tk[-1] + H[-1])) from None
+        xe, xj = _quiet_call(lambda: self._mapped(n)(*args), lambda exc: self._failure(
+            exc, float(tk[0]), float(tk[-1] + H[-1])))
         return np.asarray(xj).T, np.asarray(xe).T
 
     def _noise(self, k0: int, n: int) -> np.ndarray:
@@ -311,14 +305,8 @@ class SampledStepper:
         at its start ``t_a`` (the continuous loop, integrated by the interval's CVODES)."""
         if t <= t_a:
             return np.asarray(x_a, dtype=float).copy()
-        with _quiet_failure() as call:
-            try:
-                out = self.integrator(x0=x_a, p=np.concatenate([self.theta, [t_a, t - t_a]]))
-            except RuntimeError as exc:
-                call.failure()
-                if call.interrupted:
-                    raise KeyboardInterrupt from None
-                raise self._failure(exc, t_a, t) from None
+        out = _quiet_call(self.integrator, lambda exc: self._failure(exc, t_a, t),
+                          x0=x_a, p=np.concatenate([self.theta, [t_a, t - t_a]]))
         self.nfev += int(self.integrator.stats().get("nfevals", 0))
         return np.asarray(out["xf"]).ravel()
 
@@ -495,6 +483,41 @@ def _quiet_failure():
                 buf.close()
         if text:
             os.write(2, text)
+
+
+def _quiet_call(fn: Callable, failure: Callable[[RuntimeError], Exception], *args,
+                **kwargs):
+    """``fn(*args, **kwargs)`` inside :func:`_quiet_failure`.
+
+    Parameters
+    ----------
+    fn
+        A CasADi Function (CVODES inside it), or a callable that builds and calls one.
+    failure
+        The run's error of a failed call, from CasADi's exception.
+    *args, **kwargs
+        The call's arguments.
+
+    Returns
+    -------
+    object
+        ``fn``'s result.
+
+    Raises
+    ------
+    KeyboardInterrupt
+        for a Ctrl-C inside the call (CVODES' failure then does not say so).
+    Exception
+        ``failure(exc)`` for any other failure, CasADi's text dropped.
+    """
+    with _quiet_failure() as call:
+        try:
+            return fn(*args, **kwargs)
+        except RuntimeError as exc:
+            call.failure()
+            if call.interrupted:
+                raise KeyboardInterrupt from None
+            raise failure(exc) from None
 
 
 #: the states of the blocks that are fast first-order lags (the force sensor's, a

@@ -52,7 +52,7 @@ from scipy.optimize import brentq
 from ..blocks.plant import UNILATERAL_STATES, impact_function
 from ..errors import BudgetExceeded, IntegrationError
 from .events import EVENT_TOL, locate
-from .sampled import _cvodes_settings, _quiet_failure
+from .sampled import _cvodes_settings, _quiet_call
 
 #: sub-samples per output interval on which the event function is sampled
 SUBSAMPLES = 4
@@ -159,14 +159,8 @@ class UnilateralStepper:
                                    MAX_STEPS_PER_CHUNK)
         # CasADi's text of a failed call is dropped (the run's failure is one line), a
         # Ctrl-C inside CVODES is raised as such (as the sampled-data stepper's)
-        with _quiet_failure() as call:
-            try:
-                out = F(x0=x0, p=self._theta_p(t0, H))
-            except RuntimeError as exc:
-                call.failure()
-                if call.interrupted:
-                    raise KeyboardInterrupt from None
-                raise _cvodes_failure(exc, t0, self.name) from None
+        out = _quiet_call(F, lambda exc: _cvodes_failure(exc, t0, self.name), x0=x0,
+                          p=self._theta_p(t0, H))
         self.nfev += int(F.stats().get("nfevals", 0))
         return np.asarray(out["xf"]).T
 
