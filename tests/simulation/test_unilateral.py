@@ -42,6 +42,15 @@ def _drop(horizon: float = 0.3, **changes):
                                horizon=horizon, segments=3, **changes)
 
 
+def _touch_and_go(horizon: float):
+    """Released moving down (q2_dot = -5 rad/s) with a desired force that pulls
+    (lambda_d = -20 N): its first landing is a touch-and-go."""
+    s = _drop(horizon=horizon)
+    dq0 = np.zeros(7)
+    dq0[6] = -5.0
+    return dataclasses.replace(s, dq0=dq0, gains=dataclasses.replace(s.gains, lambda_d=-20.0))
+
+
 @pytest.fixture(scope="module")
 def dropped():
     s = _drop()
@@ -156,10 +165,7 @@ def test_a_landing_whose_floor_would_pull_is_a_touch_and_go():
     same instant (no time in contact); the tip, its normal velocity now 0, leaves the
     floor.  Released moving down (q2_dot = -5 rad/s) with a desired force that pulls: the
     arm swings up and over (the highest lift is the reach l1 + l2) and lands again."""
-    s = _drop(horizon=0.3)
-    dq0 = np.zeros(7)
-    dq0[6] = -5.0
-    s = dataclasses.replace(s, dq0=dq0, gains=dataclasses.replace(s.gains, lambda_d=-20.0))
+    s = _touch_and_go(horizon=0.3)
     r = simulate(s, "nonadaptive", progress=False)
     assert r.status == "completed", r.message
     ev = r.summary["unilateral_events"]
@@ -291,11 +297,7 @@ def test_more_events_than_the_zeno_guard_allows_fail_the_run_in_one_line(monkeyp
     import posforce.simulation.unilateral as unilateral
 
     monkeypatch.setattr(unilateral, "ZENO_EVENTS", 1)
-    s = _drop(horizon=0.1)
-    dq0 = np.zeros(7)
-    dq0[6] = -5.0
-    s = dataclasses.replace(s, dq0=dq0, gains=dataclasses.replace(s.gains, lambda_d=-20.0))
-    r = simulate(s, "nonadaptive", progress=False)
+    r = simulate(_touch_and_go(horizon=0.1), "nonadaptive", progress=False)
     assert r.status == "failed"
     assert r.message.startswith("Zeno behaviour of the unilateral floor: 2 lift-offs and "
                                 "landings within 1e-06 s at t = ")
