@@ -265,6 +265,30 @@ def test_bad_control_in_a_file_is_one_line_exit_2_and_nothing_written(tmp_path, 
     assert_file_refused(tmp_path, text, words)
 
 
+# ------------------------------------------------------------------ the steppers' CVODES
+def test_the_steppers_take_cvodes_on_the_compiled_engine_only_and_scale_auto_tolerances():
+    from posforce.errors import IntegrationError
+    from posforce.simulation.unilateral import UnilateralStepper
+
+    s = _short(sample_period=1e-3)
+    d = build_diagram(s, "nonadaptive")
+    grid = np.array([0.0, s.horizon])
+    with pytest.raises(IntegrationError, match=r"^\[control\] sample_period = 0\.001 needs the "
+                       r"compiled engine and CVODES .*, not cvodes-bdf on the python engine$"):
+        SampledStepper(None, s, d.x0, grid, "cvodes-bdf", auto=False)
+    with pytest.raises(IntegrationError, match=r"^\[constraint\] unilateral = true needs the "
+                       r"compiled engine and CVODES .*, not LSODA on the python engine$"):
+        UnilateralStepper(None, s, d.x0, grid, "LSODA", auto=False)
+    e = Engine(d)
+    with pytest.raises(IntegrationError, match=r", not RK45 on the compiled engine$"):
+        SampledStepper(e, s, d.x0, grid, "RK45", auto=False)
+    own = SampledStepper(e, s, d.x0, grid, "cvodes-bdf", auto=False)
+    assert (own.name, own.rtol, own.atol) == ("cvodes-bdf", s.rtol, s.atol)
+    auto = SampledStepper(e, s, d.x0, grid, "cvodes-bdf", auto=True)
+    f = runner.AUTO_TOLERANCE_FACTOR
+    assert (auto.name, auto.rtol, auto.atol) == ("cvodes-adams", s.rtol * f, s.atol * f)
+
+
 # ------------------------------------------------------------------ Ctrl-C
 def test_ctrl_c_inside_a_chunk_is_an_interrupt_not_a_divergence():
     # CVODES reports a Ctrl-C inside its right-hand side as CV_RHSFUNC_FAIL, with a message
