@@ -104,10 +104,7 @@ def plant_law(model: NumericModel, unilateral: bool = False) -> Law:
         return _unilateral_law(cm, layout)
 
     def terms(x, P):
-        q, dw = x[STATES["q"]], x[STATES["dw"]]
-        T, M1, n1, B1, phi, Jw, Jd = cm.call("plant", q, dw, P["plant_p"])
-        return (T, phi) + plant_terms(M1, n1, B1, phi, Jw, Jd, dw, P["plant_alpha"],
-                                      P["plant_beta"])
+        return _terms(cm, STATES, x, P)
 
     def out(t, x, u, P):
         _, phi, _, _, _, lf, lg = terms(x, P)
@@ -120,16 +117,22 @@ def plant_law(model: NumericModel, unilateral: bool = False) -> Law:
     return Law.build("plant", STATES.size, 4, layout, out, upd)
 
 
+def _terms(cm, states, x, P) -> tuple:
+    """The model's matrices at the state's q, dw (``states``: the layout holding them)
+    and the constrained law's terms (:func:`plant_terms`): (T, phi, MJ, MB, Mn, lf, lg)."""
+    q, dw = x[states["q"]], x[states["dw"]]
+    T, M1, n1, B1, phi, Jw, Jd = cm.call("plant", q, dw, P["plant_p"])
+    return (T, phi) + plant_terms(M1, n1, B1, phi, Jw, Jd, dw, P["plant_alpha"],
+                                  P["plant_beta"])
+
+
 def _unilateral_law(cm, layout: ParamLayout) -> Law:
     """The plant on a floor that only pushes: the constrained law where ``contact`` = 1,
     :func:`free_derivative` and lambda_h = 0 where it is 0."""
     S = UNILATERAL_STATES
 
     def terms(x, P):
-        q, dw = x[S["q"]], x[S["dw"]]
-        T, M1, n1, B1, phi, Jw, Jd = cm.call("plant", q, dw, P["plant_p"])
-        return (T, phi) + plant_terms(M1, n1, B1, phi, Jw, Jd, dw, P["plant_alpha"],
-                                      P["plant_beta"])
+        return _terms(cm, S, x, P)
 
     def out(t, x, u, P):
         _, phi, _, _, _, lf, lg = terms(x, P)

@@ -209,20 +209,14 @@ def summarize(t: np.ndarray, signals: dict[str, np.ndarray], extra: dict | None 
     out["peak_abs_e_lambda"] = peak("e_lambda", 0)
     out["final_abs_phi"] = float(abs(phi[-1]))
     out["peak_abs_phi"] = peak("phi", 0)
-    if "u" in signals:
-        values, times = peaks("u")
-        k = int(np.argmax(values))
-        out["peak_abs_torque"] = float(values[k])
-        out["peak_abs_torque_t"] = float(times[k])
-        out["peak_abs_torque_each"] = [float(v) for v in values]
-        out["peak_abs_torque_each_t"] = [float(v) for v in times]
-    if "u_cmd" in signals:
-        values, times = peaks("u_cmd")
-        k = int(np.argmax(values))
-        out["peak_abs_torque_cmd"] = float(values[k])
-        out["peak_abs_torque_cmd_t"] = float(times[k])
-        out["peak_abs_torque_cmd_each"] = [float(v) for v in values]
-        out["peak_abs_torque_cmd_each_t"] = [float(v) for v in times]
+    for signal, key in (("u", "peak_abs_torque"), ("u_cmd", "peak_abs_torque_cmd")):
+        if signal in signals:  # applied, then commanded torque
+            values, times = peaks(signal)
+            k = int(np.argmax(values))
+            out[key] = float(values[k])
+            out[f"{key}_t"] = float(times[k])
+            out[f"{key}_each"] = [float(v) for v in values]
+            out[f"{key}_each_t"] = [float(v) for v in times]
     if "t_sat" in signals and t.size:
         each = np.asarray(signals["t_sat"], dtype=float)[-1]
         out["saturation_time_each"] = [float(v) for v in each]
