@@ -33,9 +33,10 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import functools
 import itertools
 import math
-from collections import Counter
+from collections import Counter, OrderedDict
 from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass
 
@@ -156,11 +157,19 @@ def _pythagorean(expr: sp.Expr, base: bool) -> sp.Expr | None:
         _UNSYM)
 
 
+#: expressions whose simplified form (:func:`simplify_small`) or correction
+#: (:func:`find_correction`) a process keeps: the mutated models of
+#: :func:`mark_model_independent` leave most entries as they are, and a run repeats them
+_MEMO_SIZE = 4096
+
+
+@functools.lru_cache(maxsize=_MEMO_SIZE)
 def simplify_small(expr: sp.Expr) -> sp.Expr:
     """Expanded, and reduced modulo sin^2 + cos^2 = 1 (polynomial division, fast).
 
     Of the expanded form, the normal form in the print's atoms and the normal form
-    in the single angles, the one with the fewest operations is returned.
+    in the single angles, the one with the fewest operations is returned (remembered
+    for the last :data:`_MEMO_SIZE` expressions: the result is a function of ``expr``).
     """
     ex = sp.expand(_to_lumped(expr))
     if ex == 0:
@@ -187,9 +196,21 @@ def display(expr) -> str:
 
 # ====================================================================== numerics
 class _Evaluator:
-    """Values of expressions at fixed random points (vectorised over the points)."""
+    """Values of expressions at fixed random points (vectorised over the points).
 
-    def __init__(self, n_points: int = _N_POINTS, seed: int = _SEED):
+    ``reference`` is None in a check whose rows are returned.  In a run on a mutated
+    model (:func:`mark_model_independent`) it holds the unmutated check's rows by
+    (equation, entry): only each row's verdict is needed then, and its correction only
+    where the reference row differs too (a verdict that moves moves the row whatever
+    the correction), so the display of the derived side and the other corrections are
+    not computed (:meth:`shows`, :meth:`needs_correction`).
+    """
+
+    def __init__(self, n_points: int = _N_POINTS, seed: int = _SEED,
+                 reference: Mapping[tuple[str, str], Row] | None = None):
+        self.reference = reference
+        #: what the points are a function of
+        self.points_key = (n_points, seed)
         rng = np.random.default_rng(seed)
         positive = list(robot.PARAMS.values()) + [paper.L_print, paper.R_print]
         angles = list(robot.q)
@@ -220,6 +241,19 @@ class _Evaluator:
         arr = np.array(out)
         self._cache[expr] = arr
         return arr
+
+    @property
+    def shows(self) -> bool:
+        """Whether the rows' display text (the derived side) is needed."""
+        return self.reference is None
+
+    def needs_correction(self, equation: str, entry: str) -> bool:
+        """Whether a differing row's correction is needed (always, unless the reference
+        row agrees or is missing: then the verdict alone moves the row)."""
+        if self.reference is None:
+            return True
+        ref = self.reference.get((equation, entry))
+        return ref is not None and ref.verdict == DIFFERS
 
     @staticmethod
     def close(u: np.ndarray, v: np.ndarray) -> bool:
@@ -253,6 +287,9 @@ def _swaps(term: sp.Expr) -> Iterable[tuple[sp.Expr, str]]:
             yield term.xreplace({f: g}), f"{short(f)} -> {short(g)}"
 
 
+_CORRECTIONS: OrderedDict[tuple, str] = OrderedDict()
+
+
 def find_correction(printed: sp.Expr, derived: sp.Expr, ev: _Evaluator | None = None,
                     max_terms: int = 24) -> str:
     """Text naming a simple correction that turns ``printed`` into ``derived``.
@@ -261,10 +298,26 @@ def find_correction(printed: sp.Expr, derived: sp.Expr, ev: _Evaluator | None = 
     term's sign, an extra term, a swapped angle in one trig factor of one term,
     a missing term (single monomial difference), a missing factor in one term,
     a swapped angle plus a missing factor; failing all, a term-by-term account
-    of ``derived - printed``.  Every candidate is checked numerically.
+    of ``derived - printed``.  Every candidate is checked numerically.  The text is a
+    function of the two expressions and the evaluator's points: the last
+    :data:`_MEMO_SIZE` are remembered.
     """
     ev = ev or _Evaluator()
     printed, derived = sp.sympify(printed), sp.sympify(derived)
+    key = (ev.points_key, max_terms, printed, derived)
+    text = _CORRECTIONS.get(key)
+    if text is None:
+        text = _CORRECTIONS[key] = _search_correction(printed, derived, ev, max_terms)
+        if len(_CORRECTIONS) > _MEMO_SIZE:
+            _CORRECTIONS.popitem(last=False)
+    else:
+        _CORRECTIONS.move_to_end(key)
+    return text
+
+
+def _search_correction(printed: sp.Expr, derived: sp.Expr, ev: _Evaluator,
+                       max_terms: int) -> str:
+    """:func:`find_correction`'s search, not remembered."""
     target = ev.vals(derived)
     prefix = ""
     typos = {s: t for s, t in ((paper.L_print, robot.l), (paper.R_print, robot.r))
@@ -377,10 +430,12 @@ def compare(equation: str, entry: str, printed, derived, ev: _Evaluator | None =
     ev = ev or _Evaluator()
     shown = short(printed)
     printed, derived = _to_lumped(printed), sp.sympify(derived)
+    text = display(derived) if ev.shows else ""
     if ev.equivalent(printed, derived):
-        return Row(equation, entry, shown, display(derived), AGREES, note)
-    return Row(equation, entry, shown, display(derived), DIFFERS,
-               find_correction(printed, derived, ev))
+        return Row(equation, entry, shown, text, AGREES, note)
+    return Row(equation, entry, shown, text, DIFFERS,
+               find_correction(printed, derived, ev)
+               if ev.needs_correction(equation, entry) else None)
 
 
 # ====================================================================== entry tables
@@ -468,20 +523,24 @@ def _R_rows(model, unicycle, printed: Mapping[str, sp.Expr], ev: _Evaluator) -> 
         if all(ev.equivalent(a, b) for a, b in zip(implied, unicycle_eta, strict=True)):
             text += "; that is the unicycle basis eta = (v, omega) of the derived unicycle model"
     rows = []
-    nice = _nice_inverse(model.Rinv)
+    nice = _nice_inverse(model.Rinv) if ev.shows else None
     for i in range(2):
         for j in range(2):
             name = paper.entry_name("46", i, j)
             p = Rp[i, j]
             dd = model.R[i, j]
-            shown = short(nice[i, j]) if ev.equivalent(nice[i, j], dd) else display(dd)
+            if nice is None:
+                shown = ""
+            else:
+                shown = short(nice[i, j]) if ev.equivalent(nice[i, j], dd) else display(dd)
             if ev.equivalent(p, dd):
                 rows.append(Row("46", name, short(p), shown, AGREES))
             elif text is not None:
                 rows.append(Row("46", name, short(p), shown, DIFFERS, text))
             else:
                 rows.append(Row("46", name, short(p), shown, DIFFERS,
-                                find_correction(p, dd, ev)))
+                                find_correction(p, dd, ev)
+                                if ev.needs_correction("46", name) else None))
     det_p = sp.sympify(printed["det R"])
     det_d = sp.simplify(model.R.det())
     det_u = sp.simplify(unicycle.R.det())
@@ -916,6 +975,9 @@ def statement_rows(model, statements: Mapping | None = None,
             rows.append(Row(eq, entry, printed, _DERIVED_SIDE.get(eq, ""), AGREES, None,
                             **common))
             continue
+        if not ev.needs_correction(eq, entry):
+            rows.append(Row(eq, entry, printed, "", DIFFERS, None, **common))
+            continue
         found = search_statement(lhs, rhs, points, vocabulary, pool, shapes=shapes)
         corr = why + (found or "no single-edit correction found")
         rows.append(Row(eq, entry, printed, _DERIVED_SIDE.get(eq, ""), DIFFERS, corr,
@@ -953,9 +1015,11 @@ def _extra_rows(model, ev: _Evaluator) -> list[Row]:
     L^T C1 L, give the derived C_L at states on the constraint.
     """
     Ldot_zero = model.Ldot.is_zero_matrix
-    derived = short(model.Ldot.T) if not Ldot_zero else "0"
+    derived = "" if not ev.shows else "0" if Ldot_zero else short(model.Ldot.T)
     if Ldot_zero:
         return [Row("21", "Ldot", "(omitted by (21))", derived, AGREES, kind=DERIVED)]
+    if not ev.needs_correction("21", "Ldot"):
+        return [Row("21", "Ldot", "(omitted by (21))", derived, DIFFERS, kind=DERIVED)]
     points = _constrained_vocabulary(model, ev)
     shapes = {k: np.shape(v) for k, v in points[0].items() if np.ndim(v) == 2}
     lhs, rhs = _parse("C_L"), _parse("L.T @ C1 @ L")
@@ -978,8 +1042,9 @@ def _extra_rows(model, ev: _Evaluator) -> list[Row]:
 
 
 # ====================================================================== driver
-def _compare_all(model, unicycle, table: Mapping, statements: Mapping | None) -> list[Row]:
-    ev = _Evaluator()
+def _compare_all(model, unicycle, table: Mapping, statements: Mapping | None,
+                 ev: _Evaluator | None = None) -> list[Row]:
+    ev = ev or _Evaluator()
     derived = _derived_matrices(model)
     rows: list[Row] = []
     for eq in ("40", "41", "D", "42", "45"):
@@ -1087,10 +1152,12 @@ def mark_model_independent(rows: list[Row], model, unicycle, table: Mapping,
     product, or the constrained solve the check builds, not the derivation's matrices).
     """
     moved: dict[tuple[str, str], list[str]] = {}
+    # the mutant runs compute only what decides whether a row moves (_Evaluator.reference)
+    ev = _Evaluator(reference={(r.equation, r.entry): r for r in rows})
     for name, mutate in MUTANTS.items():
         m_model, m_unicycle = mutate(model, unicycle)
         other = {(r.equation, r.entry): r for r in _compare_all(m_model, m_unicycle, table,
-                                                                  statements)}
+                                                                  statements, ev)}
         for r in rows:
             o = other.get((r.equation, r.entry))
             if o is None or _key(o) != _key(r):
