@@ -192,20 +192,42 @@ def _progress(case: str, t: float, horizon: float, stream) -> None:
 
 
 _ENGINES: dict = {}
+#: the engines of a sweep's diagrams made from a template
+#: (:func:`posforce.simulation.diagram.sweep_diagram`), by template and thread: (the
+#: template, its engine), the most recently used :data:`SWEEP_ENGINES_KEPT`
+_SWEEP_ENGINES: dict[tuple[int, int], tuple] = {}
+SWEEP_ENGINES_KEPT = 16
 
 
 def _engine_for(diagram: Diagram, compiled: CompiledDiagram, name: str):
-    """The CasADi engine of the diagram, or None (python engine; a notice says why)."""
+    """The CasADi engine of the diagram, or None (python engine; a notice says why).
+
+    A diagram made from a template (a sweep point's) takes the engine of its template's
+    earlier diagrams with its own parameter values, its structure not looked at again
+    (the template's blocks are its blocks)."""
     if name != "compiled":
         return None
     from .engine import NoLaw, engine_for
 
+    template = getattr(diagram, "template", None)
+    key = (id(template), threading.get_ident()) if template is not None else None
+    if key is not None:
+        held = _SWEEP_ENGINES.pop(key, None)
+        if held is not None and held[0] is template:
+            _SWEEP_ENGINES[key] = held  # the most recently used last
+            held[1].rebind(diagram, compiled)
+            return held[1]
     try:
-        return engine_for(diagram, compiled)  # one per structure: new parameters only
+        eng = engine_for(diagram, compiled)  # one per structure: new parameters only
     except NoLaw as exc:
         _notice(f"block {exc} has no CasADi law: running {diagram.case} on the "
                 "python engine")
         return None
+    if key is not None:
+        _SWEEP_ENGINES[key] = (template, eng)
+        while len(_SWEEP_ENGINES) > SWEEP_ENGINES_KEPT:
+            _SWEEP_ENGINES.pop(next(iter(_SWEEP_ENGINES)))
+    return eng
 
 
 def _check_residual(sig: dict, ts: np.ndarray) -> None:
@@ -852,7 +874,7 @@ def simulate(
     """
     check_limits(scenario, scenario.name or "<scenario>")
     diagram = diagram or build_diagram(scenario, case, force_loop=force_loop)
-    compiled = CompiledDiagram(diagram.system)
+    compiled = CompiledDiagram(diagram.system, getattr(diagram, "params", None) or None)
     wall0 = time.perf_counter()
     with phase(f"{case}: building the engine"):
         eng = _engine_for(diagram, compiled, engine or getattr(scenario, "engine", "compiled"))

@@ -46,7 +46,7 @@ batch_size = 2
 """
 N = 60
 #: the columns that depend on where and when a point ran, not on the point
-CIRCUMSTANCES = {"wall_s", "worker", "sweep_run", "model_preloaded"}
+CIRCUMSTANCES = {"wall_s", "cpu_s", "worker", "sweep_run", "model_preloaded"}
 #: restore SIGINT's default disposition, then exec (a process started in the background
 #: by a non-interactive shell inherits SIGINT ignored; see tests/test_cli.py)
 _DEFAULT_SIGINT = (
@@ -452,7 +452,7 @@ def test_a_batch_over_a_structure_axis_builds_each_structure_s_engine_once(monke
     """A task of 6 points over 2 structures (the force loop) and 3 plant masses: the engine
     of each structure is built at most once, the other points of that structure reuse it
     with their own parameter values (and their rows are those of a fresh engine)."""
-    from posforce.simulation import engine
+    from posforce.simulation import diagram, engine, runner
     from posforce.studies.execution import options_for, run_batch
     from posforce.studies.sweepfile import parse_sweep, sweep_points
 
@@ -466,7 +466,13 @@ def test_a_batch_over_a_structure_axis_builds_each_structure_s_engine_once(monke
         real(self, diagram, *args, **kwargs)
 
     monkeypatch.setattr(engine.Engine, "__init__", counting)
-    engine._ENGINES.clear()  # none kept from other tests
+
+    def clear() -> None:  # no engine, diagram or template kept from before
+        engine._ENGINES.clear()
+        diagram._TEMPLATES.clear()
+        runner._SWEEP_ENGINES.clear()
+
+    clear()
     rows = run_batch([points[i] for i in range(len(points))], options_for(points, ["b"]))
     assert [r["status"] for r in rows] == ["completed"] * 6, [r["reason"] for r in rows]
     assert len({r["final_abs_e1"] for r in rows}) == 6  # each point its own parameters
@@ -474,12 +480,12 @@ def test_a_batch_over_a_structure_axis_builds_each_structure_s_engine_once(monke
     # the same points, each on an engine built for it alone: the same rows
     fresh = []
     for i in range(len(points)):
-        engine._ENGINES.clear()
+        clear()
         fresh += run_batch([points[i]], options_for(points, ["b"]))
     assert len(builds) == 2 + 6
     for a, b in zip(rows, fresh, strict=True):
-        assert (a["final_abs_e1"], a["rhs_evaluations"]) == (b["final_abs_e1"],
-                                                             b["rhs_evaluations"])
+        assert {k: v for k, v in a.items() if k not in CIRCUMSTANCES} == {
+            k: v for k, v in b.items() if k not in CIRCUMSTANCES}
 
 
 try:
