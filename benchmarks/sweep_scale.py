@@ -19,8 +19,10 @@ kg, horizon 2 s) for each point count given.  For each count:
   whole process's peak over its life).  On a loaded machine a point's wall time grows
   with the load and the driver's CPU time does not, so the overhead is also printed
   against the workers' CPU time (their processes' CPU time over the sweep, warm-up
-  included), which the load does not inflate; the 1-minute load average is printed
-  at the start and the end of each run.  Without ``--scheduler`` the LocalCluster is
+  included), which the load does not inflate, and the points' own CPU time (each
+  point's thread CPU time, sent with its row) is printed a point; the 1-minute load
+  average is printed at the start and the end of each run, with its lowest, mean and
+  highest value sampled every 5 s while it runs.  Without ``--scheduler`` the LocalCluster is
   the one ``posforce sweep`` starts (same configuration), started here so that the
   workers' CPU time can be read.
 
@@ -36,6 +38,7 @@ import argparse
 import os
 import resource
 import tempfile
+import threading
 import time
 
 SWEEP = """
@@ -65,7 +68,7 @@ def main() -> None:
     parser.add_argument("--scheduler", default=None)
     args = parser.parse_args()
 
-    from posforce.studies.execution import _connect, run_sweep
+    from posforce.studies.execution import CPU_KEY, _connect, run_sweep
     from posforce.studies.results import read_results
     from posforce.studies.sweepfile import parse_sweep, sweep_points
 
@@ -85,16 +88,29 @@ def main() -> None:
     for n in args.run:
         sweep = parse_sweep(SWEEP.format(points=n), "scale.toml")
         load0 = os.getloadavg()[0]
+        loads: list[float] = []
+        stop = threading.Event()
+
+        def sample(loads=loads, stop=stop) -> None:
+            while not stop.wait(5.0):
+                loads.append(os.getloadavg()[0])
+
+        sampler = threading.Thread(target=sample, daemon=True)
+        point_cpu: list[float] = []
         client, cluster = _connect(args.scheduler, args.workers)
         try:
+            sampler.start()
             cpu0 = client.run(time.process_time)
             with tempfile.TemporaryDirectory() as out:
                 outcome = run_sweep(sweep, out, scheduler=cluster.scheduler_address
                                     if cluster is not None else args.scheduler,
-                                    progress=False)
+                                    progress=False,
+                                    on_row=lambda row, kept=point_cpu:
+                                    kept.append(row.get(CPU_KEY, 0.0)))
                 table = read_results(out, columns=["point", "status", "wall_s"])
             cpu1 = client.run(time.process_time)
         finally:
+            stop.set()
             client.close()
             if cluster is not None:
                 cluster.close()
@@ -114,11 +130,14 @@ def main() -> None:
         print(f"  driver: prepare {outcome.prepare_s:.3f} s + CPU {outcome.driver_cpu_s:.2f} s "
               f"= {100 * driver / compute:.2f} % of the compute (target <= 5 %); "
               f"{1000 * driver / n:.2f} ms a point")
-        print(f"  workers' CPU time: {worker_cpu:9.2f} s; the driver's = "
-              f"{100 * driver / worker_cpu:.2f} % of it")
+        print(f"  workers' CPU time: {worker_cpu:9.2f} s ({1000 * worker_cpu / n:.1f} ms a "
+              f"point; the points' own: {1000 * sum(point_cpu) / n:.1f} ms a point); the "
+              f"driver's = {100 * driver / worker_cpu:.2f} % of it (target <= 5 %)")
         print(f"  driver peak memory (ru_maxrss, the process so far): {rss:.0f} MiB")
         print(f"  load average (1 min) at the start and the end: {load0:.1f}, "
-              f"{os.getloadavg()[0]:.1f} ({os.cpu_count()} cores)")
+              f"{os.getloadavg()[0]:.1f} ({os.cpu_count()} cores)"
+              + (f"; while it ran (every 5 s): {min(loads):.1f} to {max(loads):.1f}, mean "
+                 f"{sum(loads) / len(loads):.1f}" if loads else ""))
 
 
 if __name__ == "__main__":

@@ -12,10 +12,14 @@ engine is the default.
 
 **Batches.** Points go to the workers in tasks of ``batch_size`` points (the sweep
 file's, else chosen from the first points' wall time so that a task lasts about
-:data:`BATCH_S`), at most :data:`IN_FLIGHT_PER_WORKER` tasks a worker in flight: the
-driver never holds more futures than that, whatever the point count.  A task
-carries its points (index, axis values, seed) and the options; the worker builds each
-point's scenario from the base, runs it and returns complete rows.
+:data:`BATCH_S`, and from their CPU time so that a task's cost to the driver stays
+about :data:`TASK_DRIVER_SHARE` of its CPU time: :class:`_Batches`), at most
+:data:`IN_FLIGHT_PER_WORKER` tasks a worker in flight: the driver never holds more
+futures than that, whatever the point count.  A task carries its points (index, axis
+values, seed) and the options; the worker builds each point's scenario from the base,
+runs it and returns complete rows.  A worker builds a structure's diagram and engine
+once: its later points take them with their own parameter values
+(:func:`posforce.simulation.diagram.sweep_diagram`).
 
 Failures: a point whose run fails or diverges, or whose scenario is invalid, is a
 row with that status and its one-line reason.  Each finished row is also logged, as it
@@ -61,12 +65,23 @@ WARMUP_HORIZON = 0.05
 SWITCH_INTERVAL = 0.0005
 #: the wall time a task aims at when the sweep file gives no batch_size [s]
 BATCH_S = 1.0
-#: the most points a task holds when the batch size is chosen from wall times
+#: the most points a task holds when the batch size is chosen from the points' times
 MAX_AUTO_BATCH = 2000
+#: the driver's CPU time a task costs besides its rows (submitting it, receiving its
+#: result, the LocalCluster's scheduler: ``benchmarks/sweep_scale.py`` measured about
+#: 10 ms for a task of one point) [s] ...
+TASK_DRIVER_CPU_S = 0.010
+#: ... and the share of a task's CPU time it may be: a task holds at least
+#: TASK_DRIVER_CPU_S / (TASK_DRIVER_SHARE x a point's CPU time) points, so that on a
+#: loaded machine, where a point's wall time grows and its CPU time does not, tasks
+#: do not shrink to one point
+TASK_DRIVER_SHARE = 0.01
 #: tasks in flight per worker (one running, one waiting on the worker)
 IN_FLIGHT_PER_WORKER = 2
 #: ``--workers`` may ask for at most this many workers a core
 WORKERS_PER_CORE = 4
+#: the key of a row's CPU time [s] (sent with the row, not stored)
+CPU_KEY = "cpu_s"
 #: what this process has done (a worker's bookkeeping)
 _PROCESS: dict = {"warmups": 0}
 
@@ -154,8 +169,9 @@ def run_point(point: Point, options: PointOptions) -> dict:
     ScenarioError
         when the point's scenario is invalid.
     """
+    from ..simulation.diagram import sweep_diagram
     from ..simulation.runner import simulate
-    from ..simulation.scenario import parse_scenario
+    from ..simulation.scenario import check_limits, parse_scenario
     from .measures import measure
 
     t0 = time.perf_counter()
@@ -173,7 +189,12 @@ def run_point(point: Point, options: PointOptions) -> dict:
                                   force=True, notify=lambda message: None)
         recording = str(Path(options.record_dir) / recording_name(point))
     try:
-        run = simulate(scenario, point.case, recorder=recorder, progress=False)
+        # a point of a structure run here before: its diagram from that one's, its
+        # parameter values and initial state its own (simulation.diagram.sweep_diagram)
+        check_limits(scenario, scenario.name or "<scenario>")
+        diagram = sweep_diagram(scenario, point.case)
+        run = simulate(scenario, point.case, recorder=recorder, progress=False,
+                       diagram=diagram)
     finally:
         if recorder is not None:
             with contextlib.suppress(Exception):
@@ -246,12 +267,16 @@ def run_batch(points: list[Point], options: PointOptions, topic: str | None = No
             rows.append(earlier[point.index])
             continue
         row = base_row(point, options)
+        cpu0 = time.thread_time()
         try:
             row.update(run_point(point, options))
         except KeyboardInterrupt:
             raise
         except Exception as exc:  # noqa: BLE001 - a point's own error is its row
             row.update(_failed(_one_line(exc)))
+        # the CPU time of the point (this thread's: what the load does not inflate), for
+        # the batch size (_Batches.timed); not a column of the results
+        row[CPU_KEY] = time.thread_time() - cpu0
         rows.append(row)
         if client is not None and point.index != last:
             with contextlib.suppress(Exception):  # a row not logged only runs again
@@ -657,7 +682,15 @@ class _Batches:
     """The points still to run, handed out in batches (single points first, to time them,
     and single points again for the unfinished points of a batch that killed its
     workers: those one at a time, so that a point that kills its worker takes no other
-    suspect with it)."""
+    suspect with it).
+
+    Without a given batch size, a task holds about :data:`BATCH_S` of the first points'
+    median wall time, and at least enough points that :data:`TASK_DRIVER_CPU_S` is
+    :data:`TASK_DRIVER_SHARE` of their median CPU time (at most
+    :data:`MAX_AUTO_BATCH`)."""
+
+    #: the first points timed (their median sets the size)
+    timed_points = 64
 
     def __init__(self, todo: np.ndarray, batch_size: int, workers: int):
         self.todo = todo
@@ -669,6 +702,7 @@ class _Batches:
         #: a retried point is running (the next one waits for it)
         self.suspect: int | None = None
         self.walls: list[float] = []
+        self.cpus: list[float] = []
 
     def __bool__(self) -> bool:
         return bool(self.retry and self.suspect is None) or self.next < len(self.todo)
@@ -689,13 +723,26 @@ class _Batches:
             self.suspect = None
 
     def timed(self, rows: list[dict]) -> None:
-        """Set the batch size from the first points' wall times (about :data:`BATCH_S`)."""
-        if self.fixed:
+        """Set the batch size from the first points' wall and CPU times (the class
+        docstring)."""
+        if self.fixed or len(self.walls) >= self.timed_points:
             return
-        self.walls += [r["wall_s"] for r in rows if np.isfinite(r.get("wall_s", np.nan))]
-        if self.walls and len(self.walls) <= 64:
-            per_point = float(np.median(self.walls))
-            self.size = int(min(MAX_AUTO_BATCH, max(1, BATCH_S / max(per_point, 1e-6))))
+        for r in rows:
+            wall, cpu = r.get("wall_s", math.nan), r.get(CPU_KEY, math.nan)
+            if np.isfinite(wall) and np.isfinite(cpu):
+                self.walls.append(wall)
+                self.cpus.append(cpu)
+        if self.walls:
+            self.size = batch_size_for(float(np.median(self.walls)),
+                                       float(np.median(self.cpus)))
+
+
+def batch_size_for(wall: float, cpu: float) -> int:
+    """The points of a task whose points take ``wall`` and ``cpu`` seconds each
+    (:class:`_Batches`)."""
+    by_wall = BATCH_S / max(wall, 1e-6)
+    by_cpu = TASK_DRIVER_CPU_S / (TASK_DRIVER_SHARE * max(cpu, 1e-6))
+    return int(min(MAX_AUTO_BATCH, max(1, by_wall, math.ceil(by_cpu))))
 
 
 def run_sweep(sweep: Sweep, out: str | Path, *, scheduler: str | None = None,
@@ -928,8 +975,10 @@ def metric_names(sweep: Sweep, unknowns) -> list[str]:
     return [c for m in sweep.metrics for c in metric_columns(m, unknowns)]
 
 
-__all__ = ["BATCH_S", "IN_FLIGHT_PER_WORKER", "ModelWarmup", "PointOptions", "Progress",
-           "SchedulerUnavailable", "SweepInterrupted", "SweepOutcome", "WORKERS_PER_CORE",
-           "base_row", "create_output", "default_workers", "dry_run", "max_workers", "metric_names",
-           "options_for", "prepare", "recording_name", "resolve_workers", "run_batch",
-           "run_point", "run_serially", "run_sweep", "sweep_unknowns", "warm_up"]
+__all__ = ["BATCH_S", "CPU_KEY", "IN_FLIGHT_PER_WORKER", "MAX_AUTO_BATCH", "ModelWarmup",
+           "PointOptions", "Progress", "SchedulerUnavailable", "SweepInterrupted",
+           "SweepOutcome", "TASK_DRIVER_CPU_S", "TASK_DRIVER_SHARE", "WORKERS_PER_CORE",
+           "base_row", "batch_size_for", "create_output", "default_workers", "dry_run",
+           "max_workers", "metric_names", "options_for", "prepare", "recording_name",
+           "resolve_workers", "run_batch", "run_point", "run_serially", "run_sweep",
+           "sweep_unknowns", "warm_up"]
