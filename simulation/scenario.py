@@ -211,8 +211,9 @@ class Scenario:
     method: str = "auto"
     segments: int = 40
     output_dt: float = 0.01
-    #: how the diagram is evaluated: "compiled" (numba, posforce.simulation.engine) or
-    #: "python" (the blocks' Python functions, posforce.simulation.evaluate)
+    #: how the diagram is evaluated: "compiled" (one CasADi Function of the whole diagram,
+    #: compiled to C, posforce.simulation.engine) or "python" (the blocks' Python
+    #: functions, posforce.simulation.evaluate)
     engine: str = "compiled"
     #: text of the file it was read from (recorded as static data)
     source_text: str = ""
