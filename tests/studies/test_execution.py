@@ -495,10 +495,19 @@ except ImportError:  # pragma: no cover - distributed is a dependency
 
 
 class DieAtPoint(_WorkerPlugin):
-    """Worker plugin (installed again on every restart): the worker process exits at once
-    when it starts the point ``index``."""
+    """Worker plugin (installed again on every restart): the worker process exits when it
+    starts the point ``index``, :attr:`GRACE_S` after the point starts.
+
+    Not at once: seen once in three runs of the suite beside two busy processes, the
+    sweep waited for ever in ``as_completed`` with no worker process left.  Read off
+    distributed 2026.11's ``nanny.py``: a restarted worker can register, take the retried
+    point and die before its nanny has read the worker's start message (polled every
+    50 ms), and the nanny's restart after that death can race with the start still in
+    progress, leaving no process.  A point that kills its worker a moment after it
+    starts, as a real one does, is what the test is about."""
 
     name = "test-die-at-point"
+    GRACE_S = 2.0
 
     def __init__(self, index: int):
         self.index = index
@@ -510,6 +519,7 @@ class DieAtPoint(_WorkerPlugin):
 
         def run_point(point, options):
             if point.index == index:
+                time.sleep(DieAtPoint.GRACE_S)
                 os._exit(1)
             return real(point, options)
 
